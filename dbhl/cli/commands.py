@@ -1,0 +1,114 @@
+"""What each subcommand does; parsing lives in main.py."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from dbhl.errors import DbhlError
+
+
+def _write_mjcf(spec, out: str) -> Path:
+    path = Path(out)
+    if path.suffix != ".xml":
+        raise DbhlError(f"--out {out!r} must end in .xml")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(spec.to_xml())
+    return path
+
+
+def _terrain(args: argparse.Namespace):
+    from dbhl.terrain import GridConfig, make_grid, make_track
+
+    if args.grid:
+        return make_grid(GridConfig())
+    if args.track:
+        return make_track(args.track)
+    return None
+
+
+def model(args: argparse.Namespace) -> int:
+    from dbhl.scene import build_scene_spec
+
+    path = _write_mjcf(build_scene_spec(robot=args.robot), args.out)
+    print(f"wrote {path}  (view: python -m mujoco.viewer --mjcf {path})")
+    return 0
+
+
+def terrain(args: argparse.Namespace) -> int:
+    from dbhl.terrain import draw_preview, track_names
+
+    if args.list:
+        print("\n".join(track_names()))
+        return 0
+    if not (args.out or args.preview):
+        raise DbhlError("nothing to do: give --out SCENE.xml and/or --preview PICTURE.png")
+    if not (args.track or args.grid):
+        raise DbhlError(f"give --track NAME (one of: {', '.join(track_names())}) or --grid")
+    ter = _terrain(args)
+    if args.out:
+        from dbhl.scene import build_scene_spec
+
+        path = _write_mjcf(build_scene_spec(ter, robot=args.robot), args.out)
+        print(f"wrote {path}  (view: python -m mujoco.viewer --mjcf {path})")
+    if args.preview:
+        if not args.preview.endswith(".png"):
+            raise DbhlError(f"--preview {args.preview!r} must end in .png")
+        Path(args.preview).parent.mkdir(parents=True, exist_ok=True)
+        draw_preview(ter, args.preview, title=args.track or "curriculum grid")
+        print(f"wrote {args.preview}")
+    return 0
+
+
+def bench(args: argparse.Namespace) -> int:
+    from dbhl.bench.physics import BenchConfig, format_table, run_physics_bench
+
+    if args.worlds < 1:
+        raise DbhlError(f"--worlds {args.worlds} is out of range; allowed: an integer >= 1")
+    if args.control_steps is not None and args.control_steps < 1:
+        raise DbhlError(f"--control-steps {args.control_steps} is out of range; allowed: >= 1")
+    cfg = BenchConfig(num_worlds=args.worlds, nthread=args.threads)
+    if args.control_steps is not None:
+        cfg = dataclasses.replace(cfg, control_steps=args.control_steps)
+    result = run_physics_bench(cfg)
+    print(json.dumps(result) if args.json else format_table(result))
+    return 0
+
+
+def demo(args: argparse.Namespace) -> int:
+    """Until training exists: the robot model, terrain previews and the physics benchmark."""
+    from dbhl.bench.physics import BenchConfig, format_table, run_physics_bench
+    from dbhl.scene import build_scene_spec
+    from dbhl.terrain import GridConfig, draw_preview, make_grid, make_track
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_mjcf(build_scene_spec(), str(out / "h1_2.xml"))
+    track = make_track("realworld")
+    _write_mjcf(build_scene_spec(track), str(out / "realworld.xml"))
+    draw_preview(track, str(out / "realworld.png"), title="realworld")
+    draw_preview(make_grid(GridConfig()), str(out / "grid.png"), title="curriculum grid")
+    print(f"model and terrains written to {out}/; running the physics benchmark ...", flush=True)
+    result = run_physics_bench(BenchConfig(num_worlds=args.worlds))
+    table = format_table(result)
+    (out / "bench.md").write_text(table + "\n")
+    (out / "bench.json").write_text(json.dumps(result, indent=1) + "\n")
+    report = [
+        "# dbhl demo",
+        "",
+        "- `h1_2.xml`: the H1-2 on a flat floor, keyframe `home` "
+        "(`python -m mujoco.viewer --mjcf h1_2.xml`)",
+        "- `realworld.xml`, `realworld.png`: the robot at the start of the real-world track",
+        "- `grid.png`: the 20-level narrow-terrain curriculum",
+        "",
+        "## Physics benchmark",
+        "",
+        table,
+        "",
+    ]
+    (out / "README.md").write_text("\n".join(report))
+    print(table)
+    print(f"\ndemo report: {out / 'README.md'}")
+    return 0

@@ -1,0 +1,56 @@
+"""`dbhl` command line: one subcommand per job; bad input ends in one line, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from dbhl.cli import commands
+from dbhl.errors import DbhlError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dbhl", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    m = sub.add_parser("model", help="write the robot on a flat floor as a self-contained MJCF")
+    m.add_argument("--out", required=True, help="output .xml path")
+    m.add_argument("--robot", default="h1_2")
+    m.set_defaults(func=commands.model)
+
+    t = sub.add_parser("terrain", help="write a terrain scene (MJCF) and/or a preview picture")
+    which = t.add_mutually_exclusive_group()
+    which.add_argument("--track", help="a named evaluation track (see --list)")
+    which.add_argument("--grid", action="store_true", help="the training curriculum grid")
+    t.add_argument("--out", help="write the robot standing at the start of the terrain (.xml)")
+    t.add_argument("--preview", help="write a top + side view (.png)")
+    t.add_argument("--list", action="store_true", help="list the named tracks")
+    t.add_argument("--robot", default="h1_2")
+    t.set_defaults(func=commands.terrain)
+
+    b = sub.add_parser("bench", help="physics throughput against the bare mujoco.batch floor")
+    b.add_argument("--worlds", type=int, default=512)
+    b.add_argument("--control-steps", type=int, default=None,
+                   help="timed control steps per loop (default 200)")
+    b.add_argument("--threads", type=int, default=0, help="0: all cores")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.set_defaults(func=commands.bench)
+
+    d = sub.add_parser("demo", help="the embedded default job: model, terrain preview, bench")
+    d.add_argument("--out", default="out/demo")
+    d.add_argument("--worlds", type=int, default=256)
+    d.set_defaults(func=commands.demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except DbhlError as err:
+        print(f"dbhl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,23 @@
+"""Choices made when turning the figures into a simulation model (not in the figures)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RobotModelConfig:
+    # No source gives per-motor reflected inertia for the H1-2; 0.01 kg·m² on every joint is the
+    # value of Unitree's own sim-to-sim MJCF and keeps the light wrist/ankle links stable under
+    # their PD gains at dt 0.005 (ω·dt = sqrt(kp/I)·dt < 0.5 for every joint).
+    armature: float = 0.01
+    # Passive damping and dry friction: none beyond the PD's kv (the PD damping is the motor's).
+    damping: float = 0.0
+    frictionloss: float = 0.0
+    # Collision primitives on legs, torso and arms (for the collision penalty / falls); the soles
+    # always collide. Self-collision is off: robot geoms never collide with each other.
+    body_collision: bool = True
+    self_collision: bool = False
+    foot_friction: float = 1.0
+    timestep: float = 0.005
+    integrator: str = "implicitfast"  # implicit in the PD's kv: stable at dt 0.005

@@ -1,0 +1,145 @@
+"""The simulator interface the task programs against: many worlds of one model, as tensors.
+
+Everything is batched over worlds and device-agnostic: a CPU implementation on `mujoco.batch`
+and a GPU one on MuJoCo Warp expose the same tensors and calls. Arrays are (num_worlds, ...).
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import mujoco
+import torch
+
+from dbhl.errors import DbhlError
+
+# Model fields a backend randomizes per world (domain randomization); others stay shared.
+RANDOMIZABLE_FIELDS = (
+    "body_mass",  # (nbody,)
+    "body_ipos",  # (nbody, 3) centre-of-mass offsets
+    "body_inertia",  # (nbody, 3)
+    "geom_friction",  # (ngeom, 3)
+    "actuator_gainprm",  # (nu, 10): kp in [:, 0]
+    "actuator_biasprm",  # (nu, 10): -kp in [:, 1], -kv in [:, 2]
+    "dof_armature",  # (nv,)
+    "dof_damping",  # (nv,)
+)
+# Fields whose derived constants (subtree masses, inverse weights) must be recomputed.
+_SETCONST_FIELDS = frozenset({"body_mass", "body_ipos", "body_inertia", "dof_armature"})
+
+
+@dataclass
+class StepReport:
+    """Per-world health after a step: worlds to reset, never an exception."""
+
+    unstable: torch.Tensor  # (num_worlds,) bool: NaN/Inf, MuJoCo's bad-qpos/qvel/qacc, an error
+    num_unstable: int
+
+
+class SimBackend(abc.ABC):
+    """num_worlds copies of one MjModel stepped together."""
+
+    model: mujoco.MjModel
+    num_worlds: int
+    device: torch.device
+    dtype: torch.dtype
+
+    # ---- batched state: live tensors, writes take effect at the next step ----
+    @property
+    @abc.abstractmethod
+    def qpos(self) -> torch.Tensor: ...
+
+    @property
+    @abc.abstractmethod
+    def qvel(self) -> torch.Tensor: ...
+
+    @property
+    @abc.abstractmethod
+    def ctrl(self) -> torch.Tensor: ...
+
+    @property
+    @abc.abstractmethod
+    def xfrc_applied(self) -> torch.Tensor:
+        """(N, nbody, 6) external wrench on each body's COM, world frame (pushes)."""
+
+    # ---- derived quantities, current after step()/forward() ----
+    @property
+    @abc.abstractmethod
+    def sensordata(self) -> torch.Tensor: ...
+
+    @abc.abstractmethod
+    def data_field(self, name: str) -> torch.Tensor:
+        """(N, ...) tensor of a derived MjData field (xpos, xquat, site_xpos, cvel, ...)."""
+
+    def sensor(self, name: str) -> torch.Tensor:
+        """(N, dim) slice of sensordata for the named sensor."""
+        try:
+            s = self.model.sensor(name)
+        except KeyError:
+            names = [self.model.sensor(i).name for i in range(self.model.nsensor)]
+            raise DbhlError(f"unknown sensor {name!r}; allowed: {', '.join(names)}") from None
+        adr, dim = int(s.adr[0]), int(s.dim[0])
+        return self.sensordata[:, adr : adr + dim]
+
+    def body_pos(self, names: list[str]) -> torch.Tensor:
+        """(N, len(names), 3) world positions of the named bodies' frames."""
+        return self.data_field("xpos")[:, self._ids(mujoco.mjtObj.mjOBJ_BODY, names)]
+
+    def body_quat(self, names: list[str]) -> torch.Tensor:
+        return self.data_field("xquat")[:, self._ids(mujoco.mjtObj.mjOBJ_BODY, names)]
+
+    def site_pos(self, names: list[str]) -> torch.Tensor:
+        return self.data_field("site_xpos")[:, self._ids(mujoco.mjtObj.mjOBJ_SITE, names)]
+
+    def _ids(self, objtype: mujoco.mjtObj, names: list[str]) -> list[int]:
+        ids = [mujoco.mj_name2id(self.model, objtype, n) for n in names]
+        missing = [n for n, i in zip(names, ids, strict=True) if i < 0]
+        if missing:
+            raise DbhlError(f"unknown {objtype.name.removeprefix('mjOBJ_').lower()} {missing}")
+        return ids
+
+    # ---- stepping and resets ----
+    @abc.abstractmethod
+    def step(self, substeps: int = 1) -> StepReport:
+        """Advance every world by `substeps` physics steps; report unstable worlds."""
+
+    @abc.abstractmethod
+    def forward(self, ids: torch.Tensor | None = None) -> None:
+        """Recompute derived quantities from the current state (after writing it)."""
+
+    @abc.abstractmethod
+    def reset(self, ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor,
+              ctrl: torch.Tensor | None = None) -> None:
+        """Set worlds `ids` to the given state (warm-start and applied forces cleared)."""
+
+    # ---- per-world model fields (domain randomization) ----
+    @abc.abstractmethod
+    def model_field(self, name: str) -> torch.Tensor:
+        """Live (N, ...) per-world values of a model field in RANDOMIZABLE_FIELDS."""
+
+    @abc.abstractmethod
+    def commit_model_fields(self, ids: torch.Tensor | None = None) -> None:
+        """Make written model fields take effect (recompute derived constants)."""
+
+    @property
+    @abc.abstractmethod
+    def total_unstable(self) -> int:
+        """Unstable worlds reported since the backend was made."""
+
+
+def check_num_worlds(num_worlds: int) -> int:
+    if int(num_worlds) < 1:
+        raise DbhlError(f"num_worlds={num_worlds} is out of range; allowed: an integer >= 1")
+    return int(num_worlds)
+
+
+def check_randomizable(name: str) -> str:
+    if name not in RANDOMIZABLE_FIELDS:
+        raise DbhlError(f"model field {name!r} is not per-world; allowed: "
+                        f"{', '.join(RANDOMIZABLE_FIELDS)}")
+    return name
+
+
+def needs_setconst(names: set[str]) -> bool:
+    return bool(names & _SETCONST_FIELDS)
