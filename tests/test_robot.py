@@ -147,6 +147,37 @@ def test_foot_contact_sensors_obey_newtons_law(model):
     assert np.abs(residual).max() < 2.0  # N, against ~660 N of weight
 
 
+def test_foot_contact_wrench_matches_mj_contact_force(model):
+    """The sensors' wrench, moved to the world origin, equals the sum over the foot's contacts
+    of mj_contactForce rotated out of each contact frame."""
+    m = _stiff(model)
+    data = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, data, m.key(HOME_KEY).id)
+    for _ in range(300):
+        mujoco.mj_step(m, data)
+    mujoco.mj_forward(m, data)
+    f6 = np.zeros(6)
+    for side, foot in FEET.items():
+        body = m.body(foot).id
+        force, torque = np.zeros(3), np.zeros(3)  # ground on foot, about the origin
+        for i in range(data.ncon):
+            c = data.contact[i]
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if body not in (b1, b2):
+                continue
+            mujoco.mj_contactForce(m, data, i, f6)
+            frame = c.frame.reshape(3, 3)
+            fw, tw = frame.T @ f6[:3], frame.T @ f6[3:]  # force of geom1 on geom2
+            if b1 == body:
+                fw, tw = -fw, -tw
+            force += fw
+            torque += np.cross(c.pos, fw) + tw
+        s = data.sensor(f"{side}_foot_contact").data
+        assert s[0] >= 3 and force[2] > 100
+        np.testing.assert_allclose(-s[1:4], force, atol=1e-6)
+        np.testing.assert_allclose(-(s[4:7] + np.cross(s[7:10], s[1:4])), torque, atol=1e-6)
+
+
 def test_training_gains_cannot_hold_the_stand(model):
     """design.md fact: the ankle PD alone is too soft; the stand is the policy's job."""
     data = mujoco.MjData(model)

@@ -33,7 +33,7 @@ SENSORS = (
     "root_com",  # centre of mass of the whole robot (subtree of the root), world
     "root_linvel",  # centre-of-mass linear velocity, world
     "root_angmom",  # angular momentum about the centre of mass, world
-    "left_foot_contact",  # (found, force xyz, torque xyz): net wrench, world frame, see below
+    "left_foot_contact",  # (n, force xyz, torque xyz, point xyz): foot on ground, world frame
     "right_foot_contact",
     "left_sole_pos",  # sole-centre sites, world
     "right_sole_pos",
@@ -189,9 +189,9 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
     _add_sensor(spec, "root_com", S.mjSENS_SUBTREECOM, body, ROOT)
     _add_sensor(spec, "root_linvel", S.mjSENS_SUBTREELINVEL, body, ROOT)
     _add_sensor(spec, "root_angmom", S.mjSENS_SUBTREEANGMOM, body, ROOT)
-    data_bits = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (
-        1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)) | (
-        1 << int(mujoco.mjtConDataField.mjCONDATA_TORQUE))
+    fields = mujoco.mjtConDataField
+    data_bits = sum(1 << int(f) for f in (fields.mjCONDATA_FOUND, fields.mjCONDATA_FORCE,
+                                          fields.mjCONDATA_TORQUE, fields.mjCONDATA_POS))
     netforce = 3  # mjtConDataReduce: net wrench of all matching contacts, in the world frame
     for side, foot in FEET.items():
         _add_sensor(spec, f"{side}_foot_contact", S.mjSENS_CONTACT, body, foot,
