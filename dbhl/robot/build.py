@@ -108,6 +108,7 @@ def _add_geom(body: mujoco.MjsBody, prim: dict, *, name: str = "", visual: bool,
         g.conaffinity = col.TERRAIN | (col.ROBOT if cfg.self_collision else 0)
         g.group = col.COLLISION_GROUP
         g.friction = np.array([cfg.foot_friction, 0.005, 0.0001])
+        g.priority = 1  # the robot's friction decides its contacts (friction randomization)
         g.rgba = np.array([0.9, 0.3, 0.2, 0.5])
     g.mass = 0.0  # inertials are explicit; geoms carry no mass
 

@@ -63,6 +63,11 @@ class SimBackend(abc.ABC):
     def xfrc_applied(self) -> torch.Tensor:
         """(N, nbody, 6) external wrench on each body's COM, world frame (pushes)."""
 
+    @property
+    @abc.abstractmethod
+    def qfrc_applied(self) -> torch.Tensor:
+        """(N, nv) generalized forces added to every dof (torque disturbances)."""
+
     # ---- derived quantities, current after step()/forward() ----
     @property
     @abc.abstractmethod

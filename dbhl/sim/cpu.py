@@ -60,7 +60,8 @@ class CpuBackend(SimBackend):
         self._qpos, self._qvel = torch.from_numpy(b.bind("qpos")), torch.from_numpy(self._np_qvel)
         self._ctrl = torch.from_numpy(b.bind("ctrl"))
         self._xfrc = torch.from_numpy(b.bind("xfrc_applied"))
-        self._np_warmstart, self._np_qfrc = b.bind("qacc_warmstart"), b.bind("qfrc_applied")
+        self._np_warmstart = b.bind("qacc_warmstart")
+        self._qfrc = torch.from_numpy(b.bind("qfrc_applied"))
         self._sensordata = _view(b.bind("sensordata"))
         self._fields: dict[str, torch.Tensor] = {}
         self._model_fields: dict[str, torch.Tensor] = {}
@@ -84,6 +85,10 @@ class CpuBackend(SimBackend):
     @property
     def xfrc_applied(self) -> torch.Tensor:
         return self._xfrc
+
+    @property
+    def qfrc_applied(self) -> torch.Tensor:
+        return self._qfrc
 
     @property
     def sensordata(self) -> torch.Tensor:
@@ -133,7 +138,7 @@ class CpuBackend(SimBackend):
             self._ctrl[idx] = ctrl.to(self.dtype).cpu()
         self._xfrc[idx] = 0.0
         self._np_warmstart[idx] = 0.0
-        self._np_qfrc[idx] = 0.0
+        self._qfrc[idx] = 0.0
         self.batch.forward(idx)
         self._warn_seen[idx] = self.batch.warning[idx][:, _BAD_STATE_WARNINGS, 1]
 

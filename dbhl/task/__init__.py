@@ -1,0 +1,1 @@
+"""The DBHL task: a batched torch environment on a simulator backend."""
