@@ -39,7 +39,23 @@ SENSORS = (
     "right_sole_pos",
     "left_sole_linvel",  # sole-centre linear velocity, world (feet slippage)
     "right_sole_linvel",
+    # body-terrain contacts other than the soles (collision penalty): number of contacts found
+    "pelvis_touch",
+    "left_thigh_touch",
+    "right_thigh_touch",
+    "left_shank_touch",
+    "right_shank_touch",
+    "upper_body_touch",  # torso, arms and wrists (the torso's subtree)
 )
+# touch sensor -> (body, whole subtree?)
+TOUCH_SENSORS = {
+    "pelvis_touch": ("pelvis", False),
+    "left_thigh_touch": ("left_hip_roll_link", False),
+    "right_thigh_touch": ("right_hip_roll_link", False),
+    "left_shank_touch": ("left_knee_link", False),
+    "right_shank_touch": ("right_knee_link", False),
+    "upper_body_touch": ("torso_link", True),
+}
 
 _RGBA = {
     "base": (0.25, 0.25, 0.3, 1.0),
@@ -199,6 +215,10 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
                     intprm=[data_bits, netforce, 1])
         _add_sensor(spec, f"{side}_sole_pos", S.mjSENS_FRAMEPOS, site, SOLE_SITES[side])
         _add_sensor(spec, f"{side}_sole_linvel", S.mjSENS_FRAMELINVEL, site, SOLE_SITES[side])
+    found_only = 1 << int(fields.mjCONDATA_FOUND)
+    for name, (target, subtree) in TOUCH_SENSORS.items():
+        _add_sensor(spec, name, S.mjSENS_CONTACT, mujoco.mjtObj.mjOBJ_XBODY if subtree else body,
+                    target, intprm=[found_only, 0, 1])
 
 
 def _add_actuators(spec: mujoco.MjSpec, figs: RobotFigures) -> None:

@@ -1,0 +1,324 @@
+"""The DBHL environment: batched, device-agnostic torch on a simulator backend.
+
+rsl-rl-lib's VecEnv: `get_observations()` and `step(actions)` return TensorDicts with groups
+`policy` (actor) and `critic`; `extras` holds time-outs for bootstrapping, the per-term reward
+vector (the reward-vector critic's targets), episode sums per term and the ZMP quantities.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from dbhl.errors import DbhlError
+from dbhl.robot.build import TOUCH_SENSORS, default_joint_angles
+from dbhl.robot.config import RobotModelConfig
+from dbhl.robot.figures import load_figures
+from dbhl.scene import build_scene, standing_base_height
+from dbhl.sim import make_backend
+from dbhl.task import momentum
+from dbhl.task import zmp as zmp_lib
+from dbhl.task.config import TaskConfig
+from dbhl.task.math import quat_rotate_inverse, wrap_angle, yaw_rotate
+from dbhl.task.observe import TaskObservations
+from dbhl.task.randomization import RandomizationConfig, Randomizer
+from dbhl.task.rewards import REWARD_TERMS, RewardContext
+from dbhl.task.state import RobotState, StateReader
+from dbhl.terrain import TerrainQueries, make_grid, make_track
+
+
+class DbhlEnv(VecEnv):
+    """num_envs worlds of the H1-2 on the curriculum grid (or one named track)."""
+
+    def __init__(self, cfg: TaskConfig, *, device: str = "cpu", backend: str = "cpu",
+                 training: bool = True) -> None:
+        if cfg.num_envs < 1:
+            raise DbhlError(f"num_envs={cfg.num_envs} is out of range; allowed: >= 1")
+        self.cfg, self.training = cfg, training
+        self.device = torch.device(device)
+        self.dtype = torch.float32
+        self.num_envs = cfg.num_envs
+        self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        figs = load_figures(cfg.robot)
+
+        # ---- world ----
+        self.terrain = make_track(cfg.track) if cfg.track else make_grid(cfg.curriculum.grid)
+        self.model = build_scene(self.terrain, cfg.robot,
+                                 RobotModelConfig(timestep=cfg.sim.timestep))
+        self.sim = make_backend(backend, self.model, self.num_envs, nthread=cfg.sim.nthread)
+        self.queries = TerrainQueries(self.terrain, device=self.device, dtype=self.dtype)
+        self.reader = StateReader(self.model, self.device, self.dtype)
+        self.fall_touch_ids = torch.tensor(
+            [list(TOUCH_SENSORS).index(n) for n in ("pelvis_touch", "upper_body_touch")],
+            device=self.device)
+        self.dt = cfg.sim.timestep * cfg.sim.substeps
+        self.max_episode_length = math.ceil(cfg.terminations.episode_length_s / self.dt)
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=device)
+
+        # ---- joints and actions ----
+        motors = list(figs.motor_order)
+        action_joints = cfg.control.action_joints or figs.controlled_joints
+        unknown = [j for j in action_joints if j not in motors]
+        if unknown:
+            raise DbhlError(f"unknown action joints {unknown}; allowed: {', '.join(motors)}")
+        self.action_joints = tuple(action_joints)
+        self.obs_joints = figs.controlled_joints
+        self.action_ids = torch.tensor([motors.index(j) for j in self.action_joints], device=device)
+        self.obs_ids = torch.tensor([motors.index(j) for j in self.obs_joints], device=device)
+        self.num_actions = len(self.action_joints)
+        f32 = {"device": self.device, "dtype": self.dtype}
+        self.default_q = torch.as_tensor(default_joint_angles(cfg.robot), **f32)
+        ranges = torch.tensor([figs.joint(j).range for j in motors], **f32)
+        mid, half = ranges.mean(1), 0.5 * (ranges[:, 1] - ranges[:, 0])
+        soft = cfg.rewards.soft_joint_limit
+        self.soft_limits = torch.stack([mid - soft * half, mid + soft * half], 1)
+        n, a = self.num_envs, self.num_actions
+        self.actions = torch.zeros(n, a, **f32)
+        self.last_actions = torch.zeros(n, a, **f32)
+        self.last_last_actions = torch.zeros(n, a, **f32)
+        self.targets = self.default_q.repeat(n, 1)
+        self.command = torch.zeros(n, 3, **f32)
+        self.air_time = torch.zeros(n, 2, **f32)
+        self.was_contact = torch.zeros(n, 2, dtype=torch.bool, device=device)
+        self.prev_base_vel = torch.zeros(n, 3, **f32)
+
+        # ---- curriculum: each world's tile ----
+        rows = self.terrain.num_rows
+        self.origins = torch.as_tensor(self.terrain.origins, **f32)  # (rows, cols, 3)
+        weights = torch.as_tensor(self.terrain.column_weights, **f32)
+        self.env_cols = torch.multinomial(weights, n, replacement=True, generator=self.gen)
+        max_init = min(cfg.curriculum.max_init_level, rows - 1) if cfg.curriculum.enabled else 0
+        self.env_levels = torch.randint(0, max_init + 1, (n,), generator=self.gen, device=device)
+        if not cfg.curriculum.enabled and rows > 1:  # evaluation on a grid: every level
+            self.env_levels = torch.randint(0, rows, (n,), generator=self.gen, device=device)
+        self.env_origins = self.origins[self.env_levels, self.env_cols]
+        self.base_height0 = standing_base_height(cfg.robot)
+
+        # ---- rewards ----
+        self.reward_names = [k for k, w in cfg.rewards.weights.items() if w != 0.0]
+        missing = [k for k in self.reward_names if k not in REWARD_TERMS]
+        if missing:
+            raise DbhlError(f"unknown reward terms {missing}; allowed: {', '.join(REWARD_TERMS)}")
+        self.reward_weights = torch.tensor([cfg.rewards.weights[k] for k in self.reward_names],
+                                           **f32)
+        self.episode_sums = torch.zeros(n, len(self.reward_names), **f32)
+        self.unstable_total = 0
+
+        self.randomizer = Randomizer(self.sim, cfg.randomization or RandomizationConfig(), figs,
+                                     seed=cfg.seed, decimation=cfg.sim.substeps)
+        self.observations = TaskObservations(self)
+        self.extras: dict = {"log": {}}
+        self._reset(torch.arange(n, device=device))
+        self.state = self.reader.read(self.sim)
+        self._obs = self.observations.compute(self.state, reset_ids=torch.arange(n, device=device))
+
+    # ------------------------------------------------------------------ VecEnv
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        if actions.shape != (self.num_envs, self.num_actions):
+            raise DbhlError(f"actions have shape {tuple(actions.shape)}; allowed: "
+                            f"({self.num_envs}, {self.num_actions})")
+        clip = self.cfg.control.action_clip
+        self.last_last_actions.copy_(self.last_actions)
+        self.last_actions.copy_(self.actions)
+        self.actions = torch.clamp(actions.to(self.device, self.dtype), -clip, clip)
+        applied = self.randomizer.perturb_action(self.actions) if self.training else self.actions
+        previous = self.targets
+        self.targets = self.default_q.repeat(self.num_envs, 1)
+        self.targets[:, self.action_ids] += self.cfg.control.action_scale * applied
+
+        unstable = self._simulate(previous, self.targets)
+        self.episode_length_buf += 1
+        self.state = state = self.reader.read(self.sim)
+        ctx = self._reward_context(state)
+        terms = torch.stack([REWARD_TERMS[k](ctx) for k in self.reward_names], dim=1)
+        terms = torch.nan_to_num(terms, nan=0.0, posinf=0.0, neginf=0.0)
+        terms[unstable] = 0.0
+        weighted = terms * self.reward_weights * self.dt
+        reward = weighted.sum(dim=1)
+        self.episode_sums += weighted
+
+        terminated, time_out = self._terminations(state, ctx)
+        terminated |= unstable
+        dones = terminated | time_out
+        self.extras = {
+            "time_outs": time_out.to(self.dtype),
+            "reward_terms": weighted,
+            "reward_names": self.reward_names,
+            "zmp": {"distance": ctx.zmp_distance, "point": self._zmp.zmp, "p_csp": self._zmp.p_csp},
+            "log": {},
+        }
+        reset_ids = dones.nonzero(as_tuple=False).flatten()
+        if len(reset_ids):
+            self._log_episodes(reset_ids, int(unstable.sum()))
+            self._reset(reset_ids)
+            self.state = self.reader.read(self.sim)
+        self._obs = self.observations.compute(self.state, reset_ids=reset_ids)
+        return self._obs, reward, dones.to(self.dtype), self.extras
+
+    # ------------------------------------------------------------------ physics
+    def _simulate(self, previous: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """Push, disturb, then step `substeps` with each world's action delay (whole substeps
+        of the previous target before the new one)."""
+        self.randomizer.step_pushes(self.dt)
+        self.randomizer.apply_torque_rfi()  # one draw held over the control step
+        substeps = self.cfg.sim.substeps
+        delayed = self.randomizer.cfg.action_delay.enabled
+        delay = self.randomizer.delay[:, 0].to(self.device) if delayed else None
+        ctrl = self.sim.ctrl
+        unstable = torch.zeros(self.num_envs, dtype=torch.bool)
+        if delay is None:
+            ctrl[:] = targets.to(ctrl.dtype)
+            unstable |= self.sim.step(substeps).unstable
+        else:
+            k = 0
+            while k < substeps:
+                late = delay > k
+                ctrl[:] = torch.where(late[:, None], previous, targets).to(ctrl.dtype)
+                # worlds change target at the same substeps: step in runs between changes
+                run = substeps - k if not late.any() else 1
+                unstable |= self.sim.step(run).unstable
+                k += run
+        self.unstable_total += int(unstable.sum())
+        return unstable.to(self.device)
+
+    # ------------------------------------------------------------------ rewards
+    def _reward_context(self, s: RobotState) -> RewardContext:
+        contact = zmp_lib.foot_contact(s.foot_contacts)
+        first = contact & ~self.was_contact
+        self.air_time += self.dt
+        air_at_touchdown = self.air_time * first
+        self.air_time = torch.where(contact, torch.zeros_like(self.air_time), self.air_time)
+        self.was_contact = contact
+
+        sole_xy = s.sole_pos[:, :, :2]
+        height, edge = self.queries.height_and_edge_distance(sole_xy)
+        base_ground = self.queries.height(s.base_pos[:, :2])
+        force, torque = zmp_lib.ground_wrench(s.foot_contacts)
+        self._zmp = zmp_lib.zmp_distance(force, torque, s.sole_pos, contact,
+                                         ground_z=height.min(dim=1).values)
+        mass = self.randomizer.total_mass.to(self.device, self.dtype)
+        l_base = momentum.angular_momentum_about_base(
+            s.angmom_com, mass, s.com, s.com_vel, s.base_pos, s.base_lin_vel_world)
+        base_acc = (s.base_lin_vel_world - self.prev_base_vel) / self.dt
+        self.prev_base_vel = s.base_lin_vel_world.clone()
+        c, si = torch.cos(s.yaw), torch.sin(s.yaw)
+        v = s.base_lin_vel_world
+        vel_yaw = torch.stack([c * v[:, 0] + si * v[:, 1], -si * v[:, 0] + c * v[:, 1], v[:, 2]], 1)
+        self.command[:, 2] = self._yaw_rate_command(s.yaw)
+        return RewardContext(
+            state=s, cfg=self.cfg.rewards, dt=self.dt, command=self.command,
+            actions=self.actions, last_actions=self.last_actions,
+            last_last_actions=self.last_last_actions, targets=self.targets,
+            soft_limits=self.soft_limits, contact=contact, air_time=air_at_touchdown,
+            first_contact=first, sole_height=s.sole_pos[:, :, 2] - height,
+            base_height=s.base_pos[:, 2] - base_ground, edge_distance=edge,
+            zmp_distance=self._zmp.distance, angmom_base=l_base, base_acc=base_acc,
+            body_vel_yaw=vel_yaw)
+
+    def _yaw_rate_command(self, yaw: torch.Tensor) -> torch.Tensor:
+        """clip(0.5 * heading error to +x, ±1 rad/s): keep facing along the path."""
+        c = self.cfg.commands
+        return torch.clamp(c.heading_gain * wrap_angle(-yaw), -c.max_yaw_rate, c.max_yaw_rate)
+
+    # ------------------------------------------------------------------ terminations
+    def _terminations(self, s: RobotState, ctx: RewardContext
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        t = self.cfg.terminations
+        tilt = s.projected_gravity[:, 2] > -math.cos(t.max_tilt)
+        # the walkway's top along the tile's centreline, under the base and under each sole
+        yc = self.env_origins[:, 1:2]
+        base_ref = self.queries.height(torch.stack([s.base_pos[:, 0:1], yc], -1))[:, 0]
+        sole_ref = self.queries.height(torch.stack([s.sole_pos[:, :, 0], yc.expand(-1, 2)], -1))
+        low = s.base_pos[:, 2] - base_ref < t.min_base_height
+        off_path = (s.sole_pos[:, :, 2] < sole_ref - t.foot_drop).any(dim=1)
+        non_finite = ~torch.isfinite(s.base_pos).all(dim=1)
+        terminated = tilt | low | off_path | non_finite
+        if t.body_contact_ends:  # knees and thighs may touch (the collision penalty), not these
+            terminated |= (s.touches[:, self.fall_touch_ids] > 0).any(dim=1)
+        time_out = self.episode_length_buf >= self.max_episode_length
+        return terminated, time_out & ~terminated
+
+    # ------------------------------------------------------------------ resets
+    def _reset(self, ids: torch.Tensor) -> None:
+        if self.cfg.curriculum.enabled and self.terrain.num_rows > 1:
+            self._update_levels(ids)
+        self.env_origins[ids] = self.origins[self.env_levels[ids], self.env_cols[ids]]
+        n = len(ids)
+        f32 = {"device": self.device, "dtype": self.dtype}
+        qpos = torch.zeros(n, self.model.nq, **f32)
+        qpos[:, :3] = self.env_origins[ids]
+        qpos[:, 2] += self.base_height0
+        qpos[:, 3] = 1.0
+        noise = self.cfg.reset.joint_noise
+        qpos[:, 7:] = self.default_q + noise * (2 * torch.rand(n, 27, generator=self.gen, **f32)
+                                                - 1)
+        qvel = torch.zeros(n, self.model.nv, **f32)
+        ctrl = self.default_q.repeat(n, 1)
+        self.randomizer.reset(ids.to(self.randomizer.device))
+        self.sim.reset(ids.cpu(), qpos.cpu(), qvel.cpu(), ctrl.cpu())
+        c = self.cfg.commands
+        lo = torch.tensor([c.vx[0], c.vy[0]], **f32)
+        hi = torch.tensor([c.vx[1], c.vy[1]], **f32)
+        self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
+        self.command[ids, 2] = 0.0
+        for buf in (self.actions, self.last_actions, self.last_last_actions, self.air_time,
+                    self.prev_base_vel):
+            buf[ids] = 0.0
+        self.targets[ids] = ctrl
+        self.was_contact[ids] = True
+        self.episode_length_buf[ids] = 0
+        self.episode_sums[ids] = 0.0
+
+    def _update_levels(self, ids: torch.Tensor) -> None:
+        """legged_gym's rule: walked more than half the tile -> up; less than half of what the
+        command asked -> down; past the last level -> a random level."""
+        if not hasattr(self, "state"):
+            return
+        walked = torch.linalg.norm(self.state.base_pos[ids, :2] - self.env_origins[ids, :2], dim=1)
+        tile_length = self.terrain.tile_size[0]
+        up = walked > 0.5 * tile_length
+        asked = torch.linalg.norm(self.command[ids, :2], dim=1) * self.cfg.terminations.\
+            episode_length_s
+        down = (walked < 0.5 * asked) & ~up
+        levels = self.env_levels[ids] + up.long() - down.long()
+        rows = self.terrain.num_rows
+        top = levels >= rows
+        levels[top] = torch.randint(0, rows, (int(top.sum()),), generator=self.gen,
+                                    device=self.device)
+        self.env_levels[ids] = levels.clamp(min=0)
+
+    def _log_episodes(self, ids: torch.Tensor, unstable: int) -> None:
+        log = self.extras["log"]
+        seconds = self.cfg.terminations.episode_length_s
+        for i, name in enumerate(self.reward_names):
+            log[f"/episode_reward/{name}"] = self.episode_sums[ids, i].mean() / seconds
+        log["/terrain/mean_level"] = self.env_levels.float().mean()
+        log["/episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
+        log["/sim/unstable_worlds"] = float(unstable)
+        log["/sim/unstable_total"] = float(self.unstable_total)
+
+    @property
+    def mean_terrain_level(self) -> float:
+        return float(self.env_levels.float().mean())
+
+    # helpers for observations
+    def height_field_points(self, points_local: torch.Tensor) -> torch.Tensor:
+        """World heights at robot-frame points (P, 2) around each base, turned by its yaw."""
+        s = self.state
+        xy = s.base_pos[:, None, :2] + yaw_rotate(s.yaw, points_local[None].expand(
+            self.num_envs, -1, -1))
+        return self.queries.height(xy)
+
+    def base_lin_vel_local(self) -> torch.Tensor:
+        return quat_rotate_inverse(self.state.base_quat, self.state.base_lin_vel_world)
+
+
+def model_total_mass(model: mujoco.MjModel) -> float:
+    return float(model.body_subtreemass[model.body("pelvis").id])

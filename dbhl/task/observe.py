@@ -1,0 +1,76 @@
+"""The DBHL observation terms, computed from the robot state, the terrain and the randomizer,
+and handed to the generic ObservationManager (observations.py) for noise, scale and history."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from tensordict import TensorDict
+
+from dbhl.task import observations as obs
+from dbhl.task import zmp as zmp_lib
+from dbhl.task.state import RobotState
+
+if TYPE_CHECKING:
+    from dbhl.task.env import DbhlEnv
+
+STATE_PRIVILEGED = ("base_lin_vel", "base_height", "foot_contact")
+# privileged term name -> Randomizer attribute holding its per-world values
+_RANDOMIZER_ATTR = {"kp_scale": "kp_scale", "kd_scale": "kd_scale",
+                    "link_mass_ratio": "link_mass_ratio", "load_mass": "load_mass",
+                    "com_offset": "com_offset", "friction": "friction", "delay": "delay_s",
+                    "rfi_scale": "rfi_scale"}
+
+
+class TaskObservations:
+    """Groups `policy` (the actor's 279) and `critic` (actor + privileged + height field)."""
+
+    def __init__(self, env: DbhlEnv) -> None:
+        self.env = env
+        self.cfg = cfg = env.cfg.observations or obs.ObservationConfig()
+        self.dr_terms = tuple(env.randomizer.cfg.privileged_terms)
+        privileged = obs.default_privileged_terms((*STATE_PRIVILEGED, *self.dr_terms))
+        self.groups = (obs.actor_group(cfg), obs.critic_group(privileged, cfg))
+        self.manager = obs.ObservationManager(self.groups, env.num_envs, env.device, env.dtype,
+                                              seed=env.cfg.seed + 1)
+        self.manager.train(env.training)
+        hs = cfg.height_scan
+        self.scan_points = obs.height_scan_points(hs.num_x, hs.num_y, hs.spacing,
+                                                  device=env.device, dtype=env.dtype)
+        # where each action lands among the 21 controlled joints (the last-action term)
+        self.action_slots = torch.tensor([env.obs_joints.index(j) for j in env.action_joints],
+                                         device=env.device)
+
+    def layouts(self) -> dict[str, list[dict]]:
+        return self.manager.layouts()
+
+    def raw_terms(self, s: RobotState) -> dict[str, torch.Tensor]:
+        env = self.env
+        ids = env.obs_ids
+        last = torch.zeros(env.num_envs, len(env.obs_joints), device=env.device, dtype=env.dtype)
+        last[:, self.action_slots] = env.actions
+        ground = env.queries.height(s.base_pos[:, :2])
+        scan_xy = obs.height_scan_xy(self.scan_points, s.base_pos, s.base_quat)
+        raw = {
+            obs.COMMAND: env.command,
+            obs.JOINT_POS: s.q[:, ids] - env.default_q[ids],
+            obs.JOINT_VEL: s.qd[:, ids],
+            obs.BASE_ANG_VEL: s.base_ang_vel,
+            obs.PROJECTED_GRAVITY: s.projected_gravity,
+            obs.LAST_ACTION: last,
+            "base_lin_vel": s.base_lin_vel,
+            "base_height": (s.base_pos[:, 2] - ground)[:, None],
+            "foot_contact": zmp_lib.foot_contact(s.foot_contacts).to(env.dtype),
+            obs.HEIGHT_SCAN: obs.height_scan_values(s.base_pos[:, 2], env.queries.height(scan_xy),
+                                                    self.cfg.height_scan.offset),
+        }
+        rand = env.randomizer
+        for name in self.dr_terms:
+            raw[name] = getattr(rand, _RANDOMIZER_ATTR[name]).to(env.device, env.dtype)
+        return raw
+
+    def compute(self, s: RobotState, reset_ids: torch.Tensor | None = None) -> TensorDict:
+        if reset_ids is not None and len(reset_ids):
+            self.manager.reset(reset_ids)
+        return obs.make_tensordict(self.manager.compute(self.raw_terms(s)))

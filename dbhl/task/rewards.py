@@ -1,0 +1,171 @@
+"""Reward terms (paper Table III), one small function each, returning (N,) per-step values.
+
+The env multiplies each by its weight (RewardConfig.weights) and the control dt; the learner gets
+the weighted terms as a vector, one column per term, in REWARD_TERMS order. Positive weights
+reward, negative weights penalize; every term here is >= 0 except where noted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from dbhl.task.config import RewardConfig
+from dbhl.task.state import RobotState
+
+
+@dataclass
+class RewardContext:
+    """What the terms read, assembled once per control step by the env."""
+
+    state: RobotState
+    cfg: RewardConfig
+    dt: float  # control dt
+    command: torch.Tensor  # (N, 3) vx, vy (base yaw frame), yaw rate
+    actions: torch.Tensor  # (N, A) this step's (clipped) actions
+    last_actions: torch.Tensor
+    last_last_actions: torch.Tensor
+    targets: torch.Tensor  # (N, 27) PD targets sent this step
+    soft_limits: torch.Tensor  # (27, 2)
+    contact: torch.Tensor  # (N, 2) bool, feet on the ground
+    air_time: torch.Tensor  # (N, 2) s, air time that just ended at touch-down (else 0)
+    first_contact: torch.Tensor  # (N, 2) bool, touch-down this step
+    sole_height: torch.Tensor  # (N, 2) sole above the terrain under it
+    base_height: torch.Tensor  # (N,) pelvis above the terrain under it
+    edge_distance: torch.Tensor  # (N, 2) signed distance of each sole centre to the edge
+    zmp_distance: torch.Tensor  # (N,)
+    angmom_base: torch.Tensor  # (N, 3) angular momentum about the base (Eq. 8)
+    base_acc: torch.Tensor  # (N, 3) pelvis linear acceleration over the control step, world
+    body_vel_yaw: torch.Tensor  # (N, 3) base linear velocity in the yaw frame (vx, vy, vz)
+
+
+def _moving(ctx: RewardContext) -> torch.Tensor:
+    return torch.linalg.norm(ctx.command[:, :2], dim=1) > ctx.cfg.moving_command
+
+
+# ---- task ----
+
+def lin_vel_tracking(ctx: RewardContext) -> torch.Tensor:
+    err = torch.sum((ctx.command[:, :2] - ctx.body_vel_yaw[:, :2]) ** 2, dim=1)
+    return torch.exp(-err / ctx.cfg.tracking_sigma)
+
+
+def ang_vel_tracking(ctx: RewardContext) -> torch.Tensor:
+    err = (ctx.command[:, 2] - ctx.state.base_ang_vel[:, 2]) ** 2
+    return torch.exp(-err / ctx.cfg.tracking_sigma)
+
+
+def low_speed(ctx: RewardContext) -> torch.Tensor:
+    """1 when asked to move but going slower than a fraction of the command, or backwards."""
+    cmd, vx = ctx.command[:, 0], ctx.body_vel_yaw[:, 0]
+    too_slow = torch.abs(vx) < ctx.cfg.low_speed_fraction * torch.abs(cmd)
+    wrong_way = cmd * vx < 0
+    return ((too_slow | wrong_way) & (torch.abs(cmd) > ctx.cfg.moving_command)).float()
+
+
+# ---- gait ----
+
+def zmp(ctx: RewardContext) -> torch.Tensor:
+    """exp(-ZMP distance / 0.05), paper Eq. (7)."""
+    return torch.exp(-ctx.zmp_distance / ctx.cfg.zmp_scale)
+
+
+def feet_air_time(ctx: RewardContext) -> torch.Tensor:
+    """At each touch-down, air time beyond (or short of) the target; only while moving."""
+    gain = torch.sum((ctx.air_time - ctx.cfg.air_time_target) * ctx.first_contact, dim=1)
+    return gain * _moving(ctx)
+
+
+def feet_contact(ctx: RewardContext) -> torch.Tensor:
+    """Single support while moving (phase-free stepping), double support while standing."""
+    n = ctx.contact.sum(dim=1)
+    return torch.where(_moving(ctx), n == 1, n == 2).float()
+
+
+def feet_separation(ctx: RewardContext) -> torch.Tensor:
+    """Lateral sole distance (yaw frame) outside [min, max]: crossing feet or a too-wide stance."""
+    rel = ctx.state.sole_pos[:, 0, :2] - ctx.state.sole_pos[:, 1, :2]
+    yaw = ctx.state.yaw
+    lateral = -torch.sin(yaw) * rel[:, 0] + torch.cos(yaw) * rel[:, 1]  # left minus right
+    low = torch.clamp(ctx.cfg.feet_min_separation - lateral, min=0.0)
+    high = torch.clamp(lateral - ctx.cfg.feet_max_separation, min=0.0)
+    return low + high
+
+
+def feet_slippage(ctx: RewardContext) -> torch.Tensor:
+    speed = torch.linalg.norm(ctx.state.sole_vel[:, :, :2], dim=2)
+    return torch.sum(speed * ctx.contact, dim=1)
+
+
+def feet_height(ctx: RewardContext) -> torch.Tensor:
+    """Swing soles away from the swing-height target (squared), while moving."""
+    err = (ctx.sole_height - ctx.cfg.swing_height) ** 2
+    return torch.sum(err * ~ctx.contact, dim=1) * _moving(ctx)
+
+
+def base_height(ctx: RewardContext) -> torch.Tensor:
+    return (ctx.base_height - ctx.cfg.base_height_target) ** 2
+
+
+def feet_edge_distance(ctx: RewardContext) -> torch.Tensor:
+    """How far a standing sole's centre is inside the edge margin (m); past the edge counts too."""
+    short = torch.clamp(ctx.cfg.edge_margin - ctx.edge_distance, min=0.0, max=0.3)
+    return torch.sum(short * ctx.contact, dim=1)
+
+
+# ---- regularization ----
+
+def angular_momentum(ctx: RewardContext) -> torch.Tensor:
+    """exp(-|L_base| / 5), paper Eq. (8)."""
+    return torch.exp(-torch.linalg.norm(ctx.angmom_base, dim=1) / ctx.cfg.angular_momentum_scale)
+
+
+def orientation(ctx: RewardContext) -> torch.Tensor:
+    return torch.sum(ctx.state.projected_gravity[:, :2] ** 2, dim=1)
+
+
+def base_acceleration(ctx: RewardContext) -> torch.Tensor:
+    return torch.sum(ctx.base_acc**2, dim=1)
+
+
+def action_smoothness(ctx: RewardContext) -> torch.Tensor:
+    first = ctx.actions - ctx.last_actions
+    second = ctx.actions - 2.0 * ctx.last_actions + ctx.last_last_actions
+    return torch.sum(first**2, dim=1) + torch.sum(second**2, dim=1)
+
+
+def action_closeness(ctx: RewardContext) -> torch.Tensor:
+    """PD targets far from the current joint angles (large, violent corrections)."""
+    return torch.sum((ctx.targets - ctx.state.q) ** 2, dim=1)
+
+
+def torque(ctx: RewardContext) -> torch.Tensor:
+    return torch.sum(ctx.state.torque**2, dim=1)
+
+
+def joint_velocity(ctx: RewardContext) -> torch.Tensor:
+    return torch.sum(ctx.state.qd**2, dim=1)
+
+
+def joint_position_limit(ctx: RewardContext) -> torch.Tensor:
+    q, lim = ctx.state.q, ctx.soft_limits
+    return torch.sum(torch.clamp(lim[:, 0] - q, min=0) + torch.clamp(q - lim[:, 1], min=0), dim=1)
+
+
+def collision(ctx: RewardContext) -> torch.Tensor:
+    """Number of body parts other than the soles touching the terrain."""
+    return torch.sum(ctx.state.touches > 0, dim=1).float()
+
+
+RewardFn = Callable[[RewardContext], torch.Tensor]
+REWARD_TERMS: dict[str, RewardFn] = {
+    fn.__name__: fn for fn in (
+        lin_vel_tracking, ang_vel_tracking, low_speed,
+        zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
+        base_height, feet_edge_distance,
+        angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
+        torque, joint_velocity, joint_position_limit, collision,
+    )
+}

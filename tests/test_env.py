@@ -1,0 +1,120 @@
+"""The DBHL environment: VecEnv contract, reward vector, terminations, resets, curriculum."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dbhl.errors import DbhlError
+from dbhl.task import rewards
+from dbhl.task.config import DEFAULT_WEIGHTS
+from dbhl.task.env import DbhlEnv
+from dbhl.task.registry import make_task_config, task_names
+
+N = 16
+
+
+@pytest.fixture(scope="module")
+def env() -> DbhlEnv:
+    return DbhlEnv(make_task_config("dbhl", num_envs=N, seed=3))
+
+
+def _random(env, scale=0.8, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return lambda: scale * torch.randn(env.num_envs, env.num_actions, generator=g)
+
+
+def test_vecenv_contract(env):
+    obs = env.get_observations()
+    assert obs["policy"].shape == (N, 279) and obs["critic"].shape == (N, 279 + 70 + 187)
+    obs, rew, dones, extras = env.step(torch.zeros(N, env.num_actions))
+    assert rew.shape == (N,) and dones.shape == (N,) and extras["time_outs"].shape == (N,)
+    terms = extras["reward_terms"]
+    assert terms.shape == (N, len(extras["reward_names"])) == (N, 20)
+    torch.testing.assert_close(terms.sum(dim=1), rew)
+    assert set(extras["zmp"]) == {"distance", "point", "p_csp"}
+    assert env.num_actions == 21 and env.max_episode_length == 1000
+
+
+def test_every_default_reward_term_has_a_weight_and_a_function():
+    assert set(DEFAULT_WEIGHTS) == set(rewards.REWARD_TERMS)
+    assert all(w != 0 for w in DEFAULT_WEIGHTS.values())
+    assert len(DEFAULT_WEIGHTS) == 20  # paper Table III: 3 task + 8 gait + 9 regularization
+
+
+def test_reward_terms_carry_signal_in_a_random_rollout(env):
+    """Under random actions every term but the (scripted, below) collision term moves."""
+    act = _random(env)
+    seen = torch.zeros(len(env.reward_names))
+    for _ in range(60):
+        _, _, _, extras = env.step(act())
+        seen += (extras["reward_terms"] != 0).float().sum(0)
+    quiet = {n for n, s in zip(env.reward_names, seen, strict=True) if s == 0}
+    assert quiet <= {"collision", "feet_edge_distance"}, quiet
+
+
+def test_collision_term_counts_body_contacts():
+    env = DbhlEnv(make_task_config("dbhl", num_envs=2, track="flat_0.35"))
+    q = env.sim.qpos.clone()
+    q[1, 2] = 0.55  # pelvis low: the legs (thighs/shanks) press into the platform
+    env.sim.reset(torch.tensor([1]), q[1:2], torch.zeros(1, env.model.nv))
+    s = env.reader.read(env.sim)
+    counts = rewards.collision(env._reward_context(s))
+    assert counts[0] == 0 and counts[1] >= 1
+
+
+def test_unstable_worlds_are_reset_and_counted(env):
+    env.sim.qvel[2, 0] = float("nan")
+    obs, rew, dones, extras = env.step(torch.zeros(N, env.num_actions))
+    assert dones[2] == 1 and extras["time_outs"][2] == 0
+    assert env.unstable_total >= 1 and extras["log"]["/sim/unstable_total"] >= 1
+    assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
+
+
+def test_time_out_is_flagged_for_bootstrapping():
+    env = DbhlEnv(make_task_config("dbhl", num_envs=2, track="flat_0.35"))
+    env.episode_length_buf[:] = env.max_episode_length - 1
+    _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))
+    standing = dones.bool() & ~extras["time_outs"].bool()
+    assert extras["time_outs"].sum() >= 1 and not standing.any()
+
+
+def test_spawn_and_commands(env):
+    env._reset(torch.arange(N))
+    s = env.reader.read(env.sim)
+    torch.testing.assert_close(s.base_pos[:, :2], env.env_origins[:, :2])
+    c = env.command
+    assert ((c[:, 0] >= -0.5) & (c[:, 0] <= 1.0)).all() and (c[:, 1].abs() <= 0.2).all()
+    # the yaw-rate command turns the robot back to +x, clipped at 1 rad/s
+    yaw = torch.tensor([0.0, 0.5, -3.0])
+    torch.testing.assert_close(env._yaw_rate_command(yaw), torch.tensor([0.0, -0.25, 1.0]))
+
+
+def test_curriculum_moves_levels_legged_gym_style(env):
+    ids = torch.arange(3)
+    env.env_levels[ids] = torch.tensor([4, 4, 19])
+    env.command[ids, :2] = torch.tensor([[0.5, 0.0], [1.0, 0.0], [0.5, 0.0]])
+    pos = env.state.base_pos.clone()
+    pos[ids, :2] = env.env_origins[ids, :2] + torch.tensor([[6.0, 0], [1.0, 0], [6.0, 0]])
+    env.state.base_pos = pos
+    env._update_levels(ids)
+    assert env.env_levels[0] == 5  # walked 6 m > half the 10 m tile: up
+    assert env.env_levels[1] == 3  # 1 m < half of the 20 m asked: down
+    assert 0 <= env.env_levels[2] < 20  # past the last level: a random one
+
+
+def test_variants_are_registered_and_differ():
+    assert {"dbhl", "dbhl-no-upper", "dbhl-no-zmp", "dbhl-noise-0", "dbhl-noise-0.1"} <= set(
+        task_names())
+    legs = DbhlEnv(make_task_config("dbhl-no-upper", num_envs=2, track="flat_0.35"))
+    assert legs.num_actions == 12
+    assert legs.get_observations()["policy"].shape == (2, 279)  # same contract, last action 21
+    assert make_task_config("dbhl-no-zmp").rewards.weights["zmp"] == 0.0
+    assert make_task_config("dbhl-noise-0.1").randomization.action_noise.sigma == 0.1
+
+
+def test_bad_input(env):
+    with pytest.raises(DbhlError, match="task"):
+        make_task_config("walk")
+    with pytest.raises(DbhlError, match="actions have shape"):
+        env.step(torch.zeros(N, 3))
