@@ -67,6 +67,14 @@ def bench(args: argparse.Namespace) -> int:
 
     if args.worlds < 1:
         raise DbhlError(f"--worlds {args.worlds} is out of range; allowed: an integer >= 1")
+    if args.task:
+        from dbhl.bench.task import TaskBenchConfig, format_task_table, run_task_bench
+        from dbhl.task.registry import make_task_config
+
+        make_task_config(args.task)  # an unknown name fails here, in one line
+        result = run_task_bench(TaskBenchConfig(task=args.task, num_worlds=args.worlds))
+        print(json.dumps(result) if args.json else format_task_table(result))
+        return 0
     if args.control_steps is not None and args.control_steps < 1:
         raise DbhlError(f"--control-steps {args.control_steps} is out of range; allowed: >= 1")
     cfg = BenchConfig(num_worlds=args.worlds, nthread=args.threads)

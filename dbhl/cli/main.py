@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timed control steps per loop (default 200)")
     b.add_argument("--threads", type=int, default=0, help="0: all cores")
     b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.add_argument("--task", help="bench the full task NAME instead of the bare physics")
     b.set_defaults(func=commands.bench)
 
     d = sub.add_parser("demo", help="the embedded default job: model, terrain preview, bench")
