@@ -242,9 +242,13 @@ def test_reported_values_describe_each_world(model):
         mw.actuator_gainprm[:, 0] *= r.kp_scale_all[w].numpy()
         mw.actuator_biasprm[:, 1] *= r.kp_scale_all[w].numpy()
         mw.actuator_biasprm[:, 2] *= r.kd_scale_all[w].numpy()
+        mw.actuator_delay[:] = float(r.delay_s[w, 0])  # MuJoCo's own delay, in whole substeps
         d = mujoco.MjData(mw)
         mujoco.mj_setConst(mw, d)
         mujoco.mj_resetDataKeyframe(mw, d, model.key(HOME_KEY).id)
+        for i in range(mw.nu):  # the ctrl held before the episode fills the delay's history
+            n = int(mw.actuator_history[i, 0])
+            mujoco.mj_initCtrlHistory(mw, d, i, None, np.full((n, 1), d.ctrl[i]))
         d.ctrl[:] = u
         for _ in range(30):
             mujoco.mj_step(mw, d)

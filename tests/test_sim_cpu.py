@@ -141,3 +141,27 @@ def test_bad_input_is_a_clear_error(model):
         be.sensor("no_such_sensor")
     with pytest.raises(DbhlError, match="model field"):
         be.model_field("geom_size")
+
+
+def test_native_actuator_delay_holds_the_previous_target(model):
+    """Per-world actuator_delay of k substeps == feeding the previous control step's target for
+    the first k substeps by hand; and a reset's held ctrl fills the delay's history."""
+    from dbhl.task.randomization import delayed_target
+
+    dt = model.opt.timestep
+    delays = torch.tensor([[0], [1], [2], [4]])
+    native, manual = _started(model), _started(model)
+    native.model_field("actuator_delay")[:] = (delays * dt).double()
+    native.reset(torch.arange(N), *_home(model))  # history = the home ctrl
+    rng = np.random.default_rng(1)
+    previous = torch.tensor(model.key_ctrl[0]).repeat(N, 1)
+    for _ in range(10):
+        target = previous + torch.from_numpy(rng.uniform(-0.2, 0.2, (N, model.nu)))
+        native.ctrl[:] = target
+        native.step(4)
+        for k in range(4):
+            manual.ctrl[:] = delayed_target(previous, target, delays, k)
+            manual.step(1)
+        previous = target
+    torch.testing.assert_close(native.qpos, manual.qpos, atol=1e-9, rtol=0)
+    assert not torch.allclose(native.qpos[0], native.qpos[3], atol=1e-6)  # the delay matters

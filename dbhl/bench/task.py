@@ -18,6 +18,8 @@ from mujoco.batch import Batch
 from dbhl.task.env import DbhlEnv
 from dbhl.task.registry import make_task_config
 
+ACTION_STD = 0.5  # random actions, N(0, 0.5^2) per joint
+
 
 @dataclass(frozen=True)
 class TaskBenchConfig:
@@ -61,7 +63,9 @@ def run_task_bench(cfg: TaskBenchConfig | None = None) -> dict:
         raw.reset(stage=int(mujoco.mjtStage.mjSTAGE_NONE))
         qpos[:], qvel[:] = env.sim.qpos.numpy(), 0.0  # the env's own worlds and spawn points
         raw.forward()
-        targets = default + rng.uniform(-0.2, 0.2, (steps, cfg.num_worlds, len(default)))
+        # the env's random actions as PD targets: default + action_scale * N(0, 0.5^2)
+        scale = env.cfg.control.action_scale * ACTION_STD
+        targets = default + scale * rng.standard_normal((steps, cfg.num_worlds, len(default)))
         start = time.perf_counter()
         for k in range(steps):
             ctrl[:] = targets[k]
@@ -71,7 +75,7 @@ def run_task_bench(cfg: TaskBenchConfig | None = None) -> dict:
     def task_block(steps: int) -> float:
         start = time.perf_counter()
         for _ in range(steps):
-            env.step(0.5 * torch.randn(cfg.num_worlds, env.num_actions, generator=gen))
+            env.step(ACTION_STD * torch.randn(cfg.num_worlds, env.num_actions, generator=gen))
         return time.perf_counter() - start
 
     task_block(cfg.warmup)

@@ -221,7 +221,7 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
                     target, intprm=[found_only, 0, 1])
 
 
-def _add_actuators(spec: mujoco.MjSpec, figs: RobotFigures) -> None:
+def _add_actuators(spec: mujoco.MjSpec, figs: RobotFigures, cfg: RobotModelConfig) -> None:
     for name in figs.motor_order:
         j = figs.joint(name)
         act = spec.add_actuator(name=name.removesuffix("_joint"), target=name,
@@ -229,6 +229,8 @@ def _add_actuators(spec: mujoco.MjSpec, figs: RobotFigures) -> None:
         act.set_to_position(kp=j.kp, kv=j.kd)
         act.forcerange = np.array([-j.effort_limit, j.effort_limit])
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.nsample = cfg.delay_samples  # zero-order hold of the delayed ctrl (interp 0)
+        act.delay = 0.0
 
 
 def build_robot_spec(robot: str = "h1_2", cfg: RobotModelConfig | None = None) -> mujoco.MjSpec:
@@ -250,7 +252,7 @@ def build_robot_spec(robot: str = "h1_2", cfg: RobotModelConfig | None = None) -
         bodies[link.name] = _add_link(bodies[link.parent], link, figs, cfg)
     _add_sites(spec, figs)
     _add_sensors(spec)
-    _add_actuators(spec, figs)
+    _add_actuators(spec, figs, cfg)
     return spec
 
 

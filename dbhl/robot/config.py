@@ -19,5 +19,9 @@ class RobotModelConfig:
     body_collision: bool = True
     self_collision: bool = False
     foot_friction: float = 1.0
+    # MuJoCo's native actuator delay reads ctrl from a history of past samples; room for a delay
+    # of up to delay_samples - 2 physics steps (20 ms at dt 0.005). The delay itself is 0 here
+    # and set per world by the domain randomization (model field actuator_delay).
+    delay_samples: int = 6
     timestep: float = 0.005
     integrator: str = "implicitfast"  # implicit in the PD's kv: stable at dt 0.005

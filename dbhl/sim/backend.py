@@ -24,6 +24,7 @@ RANDOMIZABLE_FIELDS = (
     "actuator_biasprm",  # (nu, 10): -kp in [:, 1], -kv in [:, 2]
     "dof_armature",  # (nv,)
     "dof_damping",  # (nv,)
+    "actuator_delay",  # (nu,) s: MuJoCo's native ctrl delay (needs actuator history samples)
 )
 # Fields whose derived constants (subtree masses, inverse weights) must be recomputed.
 _SETCONST_FIELDS = frozenset({"body_mass", "body_ipos", "body_inertia", "dof_armature"})
@@ -116,7 +117,8 @@ class SimBackend(abc.ABC):
     @abc.abstractmethod
     def reset(self, ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor,
               ctrl: torch.Tensor | None = None) -> None:
-        """Set worlds `ids` to the given state (warm-start and applied forces cleared)."""
+        """Set worlds `ids` to the given state (warm-start and applied forces cleared; a delayed
+        actuator's ctrl history filled with the new ctrl, as if it had been held)."""
 
     # ---- per-world model fields (domain randomization) ----
     @abc.abstractmethod

@@ -63,6 +63,7 @@ class CpuBackend(SimBackend):
         self._np_warmstart = b.bind("qacc_warmstart")
         self._qfrc = torch.from_numpy(b.bind("qfrc_applied"))
         self._sensordata = _view(b.bind("sensordata"))
+        self._history, self._history_cols, self._history_act = _ctrl_history(model, b)
         self._fields: dict[str, torch.Tensor] = {}
         self._model_fields: dict[str, torch.Tensor] = {}
         self._warn_seen = b.warning[:, _BAD_STATE_WARNINGS, 1].copy()
@@ -136,6 +137,9 @@ class CpuBackend(SimBackend):
         self._qvel[idx] = qvel.to(self.dtype).cpu()
         if ctrl is not None:
             self._ctrl[idx] = ctrl.to(self.dtype).cpu()
+            if self._history is not None:  # the held ctrl, not zeros, in every past sample
+                self._history[np.ix_(idx, self._history_cols)] = (
+                    self._ctrl[idx][:, self._history_act].numpy())
         self._xfrc[idx] = 0.0
         self._np_warmstart[idx] = 0.0
         self._qfrc[idx] = 0.0
@@ -156,6 +160,23 @@ class CpuBackend(SimBackend):
     @property
     def total_unstable(self) -> int:
         return self._total_unstable
+
+
+def _ctrl_history(model: mujoco.MjModel, batch: Batch
+                  ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """The batch's history rows and, for every actuator with samples, the columns of its
+    sample values and its actuator index. An actuator's block is [user, head, nsample times,
+    nsample values] (MuJoCo's layout)."""
+    cols, acts = [], []
+    for i in range(model.nu):
+        nsample = int(model.actuator_history[i, 0])
+        if nsample > 0:
+            start = int(model.actuator_historyadr[i]) + 2 + nsample
+            cols += range(start, start + nsample)
+            acts += [i] * nsample
+    if not cols:
+        return None, np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return batch.bind("history"), np.array(cols), np.array(acts)
 
 
 def _np_ids(ids: torch.Tensor | np.ndarray) -> np.ndarray:

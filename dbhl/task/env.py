@@ -129,11 +129,10 @@ class DbhlEnv(VecEnv):
         self.last_actions.copy_(self.actions)
         self.actions = torch.clamp(actions.to(self.device, self.dtype), -clip, clip)
         applied = self.randomizer.perturb_action(self.actions) if self.training else self.actions
-        previous = self.targets
         self.targets = self.default_q.repeat(self.num_envs, 1)
         self.targets[:, self.action_ids] += self.cfg.control.action_scale * applied
 
-        unstable = self._simulate(previous, self.targets)
+        unstable = self._simulate(self.targets)
         self.episode_length_buf += 1
         self.state = state = self.reader.read(self.sim)
         ctx = self._reward_context(state)
@@ -163,30 +162,16 @@ class DbhlEnv(VecEnv):
         return self._obs, reward, dones.to(self.dtype), self.extras
 
     # ------------------------------------------------------------------ physics
-    def _simulate(self, previous: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """Push, disturb, then step `substeps` with each world's action delay (whole substeps
-        of the previous target before the new one)."""
+    def _simulate(self, targets: torch.Tensor) -> torch.Tensor:
+        """Push, disturb, then step `substeps` in one call. The action delay is MuJoCo's own
+        actuator delay (per-world `actuator_delay`, set by the randomizer): each actuator
+        keeps the previous target for the world's delay, in whole substeps."""
         self.randomizer.step_pushes(self.dt)
         self.randomizer.apply_torque_rfi()  # one draw held over the control step
-        substeps = self.cfg.sim.substeps
-        delayed = self.randomizer.cfg.action_delay.enabled
-        delay = self.randomizer.delay[:, 0].to(self.device) if delayed else None
-        ctrl = self.sim.ctrl
-        unstable = torch.zeros(self.num_envs, dtype=torch.bool)
-        if delay is None:
-            ctrl[:] = targets.to(ctrl.dtype)
-            unstable |= self.sim.step(substeps).unstable
-        else:
-            k = 0
-            while k < substeps:
-                late = delay > k
-                ctrl[:] = torch.where(late[:, None], previous, targets).to(ctrl.dtype)
-                # worlds change target at the same substeps: step in runs between changes
-                run = substeps - k if not late.any() else 1
-                unstable |= self.sim.step(run).unstable
-                k += run
+        self.sim.ctrl[:] = targets.to(self.sim.ctrl.device, self.sim.ctrl.dtype)
+        unstable = self.sim.step(self.cfg.sim.substeps).unstable.to(self.device)
         self.unstable_total += int(unstable.sum())
-        return unstable.to(self.device)
+        return unstable
 
     # ------------------------------------------------------------------ rewards
     def _reward_context(self, s: RobotState) -> RewardContext:

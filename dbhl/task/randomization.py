@@ -471,6 +471,14 @@ class Randomizer:
             if longest > decimation:
                 raise DbhlError(f"action_delay.delay_ms={cfg.action_delay.delay_ms} reaches "
                                 f"{longest} substeps; allowed: at most decimation={decimation}")
+        if cfg.action_delay.enabled:
+            longest = int(delay_substeps(torch.tensor(cfg.action_delay.delay_ms[1] / 1e3),
+                                         self.dt))
+            room = int(self.backend.model.actuator_history[:, 0].min()) - 2
+            if longest > room:
+                raise DbhlError(f"action_delay.delay_ms={cfg.action_delay.delay_ms} needs "
+                                f"{longest} substeps of actuator history; allowed: at most "
+                                f"{room} (RobotModelConfig.delay_samples - 2)")
 
     # ---- per-episode sampling ----
     def reset(self, ids: torch.Tensor | None = None) -> None:
@@ -535,6 +543,9 @@ class Randomizer:
             ipos[be_ids, self._com_body] = (self._nom_com + self.com_offset[ids]).to(be.device,
                                                                                  ipos.dtype)
             written = True
+        if cfg.action_delay.enabled:  # MuJoCo's own actuator delay, per world, whole substeps
+            delay = (self.delay[ids].to(self.dtype) * self.dt).expand(-1, len(self._act))
+            put(be.model_field("actuator_delay"), self._act, delay)
         if cfg.friction.enabled:
             value = self.friction[ids].expand(-1, len(self._geoms))
             put(be.model_field("geom_friction"), self._geoms, value, 0)  # sliding only
