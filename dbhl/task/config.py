@@ -9,7 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from dbhl.errors import DbhlError, check_range
+from dbhl.task.observations import ObservationConfig
+from dbhl.task.randomization import RandomizationConfig
 from dbhl.terrain.config import GridConfig
+
+
+def _check_pair(param: str, pair: tuple[float, float]) -> None:
+    if len(pair) != 2 or pair[0] > pair[1]:
+        raise DbhlError(f"{param}={pair}; allowed: a pair (low, high) with low <= high")
 
 
 @dataclass(frozen=True)
@@ -17,6 +25,11 @@ class SimConfig:
     timestep: float = 0.005  # s, physics step
     substeps: int = 4  # physics steps per control step: 50 Hz control
     nthread: int = 0  # CPU backend threads (0: all cores)
+
+    def __post_init__(self) -> None:
+        check_range("sim.timestep", self.timestep, 0.0, 0.1, low_open=True)
+        check_range("sim.substeps", self.substeps, 1, 1000)
+        check_range("sim.nthread", self.nthread, 0, 1024)
 
 
 @dataclass(frozen=True)
@@ -34,6 +47,11 @@ class CommandConfig:
     heading_gain: float = 0.5  # yaw rate = clip(gain * heading error, ±max)
     max_yaw_rate: float = 1.0
 
+    def __post_init__(self) -> None:
+        _check_pair("commands.vx", self.vx)
+        _check_pair("commands.vy", self.vy)
+        check_range("commands.max_yaw_rate", self.max_yaw_rate, 0.0, 100.0)
+
 
 @dataclass(frozen=True)
 class TerminationConfig:
@@ -42,6 +60,11 @@ class TerminationConfig:
     min_base_height: float = 0.4  # m of pelvis above the walkway under it (sitting)
     body_contact_ends: bool = True  # pelvis or upper body touching the terrain is a fall
     foot_drop: float = 0.25  # m a sole may sink below the walkway top before it counts as off
+
+    def __post_init__(self) -> None:
+        check_range("terminations.episode_length_s", self.episode_length_s, 0.0, 1e6,
+                    low_open=True)
+        check_range("terminations.max_tilt", self.max_tilt, 0.0, 3.2, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -99,6 +122,11 @@ class RewardConfig:
     soft_joint_limit: float = 0.9  # fraction of the joint range
     low_speed_fraction: float = 0.5  # |v_x| below this fraction of the command is "low"
     moving_command: float = 0.1  # m/s: below it the robot is asked to stand
+    only_positive: bool = False  # clip the summed reward at 0 (legged_gym; the URG baseline)
+
+    def __post_init__(self) -> None:
+        for name in ("tracking_sigma", "zmp_scale", "angular_momentum_scale"):
+            check_range(f"rewards.{name}", getattr(self, name), 0.0, 1e6, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -114,7 +142,8 @@ class TaskConfig:
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     reset: ResetConfig = field(default_factory=ResetConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
-    # filled by the randomization and observation modules' own configs
-    randomization: object | None = None
-    observations: object | None = None
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    observations: ObservationConfig = field(default_factory=ObservationConfig)
     track: str | None = None  # a named evaluation track instead of the curriculum grid
+    # which observation builder makes the `policy` and `critic` groups (dbhl.task.observe)
+    observation_set: str = "dbhl"

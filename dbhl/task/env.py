@@ -24,8 +24,8 @@ from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
 from dbhl.task.math import quat_rotate_inverse, wrap_angle, yaw_rotate
-from dbhl.task.observe import TaskObservations
-from dbhl.task.randomization import RandomizationConfig, Randomizer
+from dbhl.task.observe import make_observations
+from dbhl.task.randomization import Randomizer
 from dbhl.task.rewards import REWARD_TERMS, RewardContext
 from dbhl.task.state import RobotState, StateReader
 from dbhl.terrain import TerrainQueries, make_grid, make_track
@@ -85,6 +85,7 @@ class DbhlEnv(VecEnv):
         self.air_time = torch.zeros(n, 2, **f32)
         self.was_contact = torch.zeros(n, 2, dtype=torch.bool, device=device)
         self.prev_base_vel = torch.zeros(n, 3, **f32)
+        self.prev_qd = torch.zeros(n, 27, **f32)
 
         # ---- curriculum: each world's tile ----
         rows = self.terrain.num_rows
@@ -108,9 +109,9 @@ class DbhlEnv(VecEnv):
         self.episode_sums = torch.zeros(n, len(self.reward_names), **f32)
         self.unstable_total = 0
 
-        self.randomizer = Randomizer(self.sim, cfg.randomization or RandomizationConfig(), figs,
+        self.randomizer = Randomizer(self.sim, cfg.randomization, figs,
                                      seed=cfg.seed, decimation=cfg.sim.substeps)
-        self.observations = TaskObservations(self)
+        self.observations = make_observations(cfg.observation_set, self)
         self.extras: dict = {"log": {}}
         self._reset(torch.arange(n, device=device))
         self.state = self.reader.read(self.sim)
@@ -141,6 +142,8 @@ class DbhlEnv(VecEnv):
         terms[unstable] = 0.0
         weighted = terms * self.reward_weights * self.dt
         reward = weighted.sum(dim=1)
+        if self.cfg.rewards.only_positive:
+            reward = torch.clamp(reward, min=0.0)
         self.episode_sums += weighted
 
         terminated, time_out = self._terminations(state, ctx)
@@ -193,6 +196,8 @@ class DbhlEnv(VecEnv):
             s.angmom_com, mass, s.com, s.com_vel, s.base_pos, s.base_lin_vel_world)
         base_acc = (s.base_lin_vel_world - self.prev_base_vel) / self.dt
         self.prev_base_vel = s.base_lin_vel_world.clone()
+        joint_acc = (s.qd - self.prev_qd) / self.dt
+        self.prev_qd = s.qd.clone()
         c, si = torch.cos(s.yaw), torch.sin(s.yaw)
         v = s.base_lin_vel_world
         vel_yaw = torch.stack([c * v[:, 0] + si * v[:, 1], -si * v[:, 0] + c * v[:, 1], v[:, 2]], 1)
@@ -205,7 +210,8 @@ class DbhlEnv(VecEnv):
             first_contact=first, sole_height=s.sole_pos[:, :, 2] - height,
             base_height=s.base_pos[:, 2] - base_ground, edge_distance=edge,
             zmp_distance=self._zmp.distance, angmom_base=l_base, base_acc=base_acc,
-            body_vel_yaw=vel_yaw)
+            body_vel_yaw=vel_yaw, episode_time=self.episode_length_buf.to(self.dtype) * self.dt,
+            joint_acc=joint_acc)
 
     def _yaw_rate_command(self, yaw: torch.Tensor) -> torch.Tensor:
         """clip(0.5 * heading error to +x, ±1 rad/s): keep facing along the path."""
@@ -254,7 +260,7 @@ class DbhlEnv(VecEnv):
         self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
         self.command[ids, 2] = 0.0
         for buf in (self.actions, self.last_actions, self.last_last_actions, self.air_time,
-                    self.prev_base_vel):
+                    self.prev_base_vel, self.prev_qd):
             buf[ids] = 0.0
         self.targets[ids] = ctrl
         self.was_contact[ids] = True

@@ -3,6 +3,7 @@ and handed to the generic ObservationManager (observations.py) for noise, scale 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import torch
@@ -28,7 +29,7 @@ class TaskObservations:
 
     def __init__(self, env: DbhlEnv) -> None:
         self.env = env
-        self.cfg = cfg = env.cfg.observations or obs.ObservationConfig()
+        self.cfg = cfg = env.cfg.observations
         self.dr_terms = tuple(env.randomizer.cfg.privileged_terms)
         privileged = obs.default_privileged_terms((*STATE_PRIVILEGED, *self.dr_terms))
         self.groups = (obs.actor_group(cfg), obs.critic_group(privileged, cfg))
@@ -74,3 +75,14 @@ class TaskObservations:
         if reset_ids is not None and len(reset_ids):
             self.manager.reset(reset_ids)
         return obs.make_tensordict(self.manager.compute(self.raw_terms(s)))
+
+
+# observation set name -> builder; baselines register theirs here (see dbhl.task.urg)
+OBSERVATION_SETS: dict[str, Callable[[DbhlEnv], TaskObservations]] = {"dbhl": TaskObservations}
+
+
+def make_observations(name: str, env: DbhlEnv) -> TaskObservations:
+    from dbhl.errors import check_choice
+
+    check_choice("observation set", name, tuple(OBSERVATION_SETS))
+    return OBSERVATION_SETS[name](env)

@@ -32,10 +32,8 @@ def dbhl_no_zmp() -> TaskConfig:
 
 def _with_action_noise(sigma: float) -> Callable[[], TaskConfig]:
     def make() -> TaskConfig:
-        from dbhl.task.randomization import RandomizationConfig
-
         cfg = dbhl()
-        rand = cfg.randomization or RandomizationConfig()
+        rand = cfg.randomization
         noise = replace(rand.action_noise, sigma=sigma, enabled=sigma > 0)
         return replace(cfg, name=f"dbhl-noise-{sigma:g}",
                        randomization=replace(rand, action_noise=noise))

@@ -39,6 +39,8 @@ class RewardContext:
     angmom_base: torch.Tensor  # (N, 3) angular momentum about the base (Eq. 8)
     base_acc: torch.Tensor  # (N, 3) pelvis linear acceleration over the control step, world
     body_vel_yaw: torch.Tensor  # (N, 3) base linear velocity in the yaw frame (vx, vy, vz)
+    episode_time: torch.Tensor  # (N,) s since the episode began (gait phase of baselines)
+    joint_acc: torch.Tensor  # (N, 27) q̈ over the control step
 
 
 def _moving(ctx: RewardContext) -> torch.Tensor:
