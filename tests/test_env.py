@@ -118,3 +118,18 @@ def test_bad_input(env):
         make_task_config("walk")
     with pytest.raises(DbhlError, match="actions have shape"):
         env.step(torch.zeros(N, 3))
+
+
+def test_contract_describes_the_observations_and_actions(env):
+    import json
+
+    c = json.loads(json.dumps(env.contract()))  # JSON-serialisable
+    obs = env.get_observations()
+    for group, layout in c["observations"].items():
+        assert layout[-1]["stop"] == obs[group].shape[1]
+        assert [e["start"] for e in layout[1:]] == [e["stop"] for e in layout[:-1]]
+    names = [e["name"] for e in c["observations"]["policy"]]
+    assert names == ["command", "joint_pos", "joint_vel", "base_ang_vel", "projected_gravity",
+                     "last_action"]
+    assert c["actions"]["joints"] == list(env.action_joints) and len(c["joints"]) == 27
+    assert c["control_dt"] == 0.02 and c["actions"]["scale"] == 0.25

@@ -295,6 +295,37 @@ class DbhlEnv(VecEnv):
         log["/sim/unstable_worlds"] = float(unstable)
         log["/sim/unstable_total"] = float(self.unstable_total)
 
+    def contract(self) -> dict:
+        """What a deployment needs to run a policy of this task, JSON-serialisable: the joints
+        in action order, default angles, action scale and clip, nominal PD gains, control and
+        physics dt, command ranges, and each observation group's layout (names, slices,
+        scales, noise, history length and order, mirror)."""
+        figs = load_figures(self.cfg.robot)
+        c = self.cfg
+        return {
+            "task": c.name,
+            "robot": c.robot,
+            "control_dt": self.dt,
+            "physics_dt": c.sim.timestep,
+            "substeps": c.sim.substeps,
+            "actions": {
+                "joints": list(self.action_joints),
+                "scale": c.control.action_scale,
+                "clip": c.control.action_clip,
+                "target": "default_angle + scale * action",
+            },
+            "joints": [{"name": n, "default_angle": figs.joint(n).default_angle,
+                        "kp": figs.joint(n).kp, "kd": figs.joint(n).kd,
+                        "effort_limit": figs.joint(n).effort_limit}
+                       for n in figs.motor_order],
+            "observed_joints": list(self.obs_joints),
+            "commands": {"vx": list(c.commands.vx), "vy": list(c.commands.vy),
+                         "yaw_rate": "clip(heading_gain * wrap(0 - yaw), +-max_yaw_rate)",
+                         "heading_gain": c.commands.heading_gain,
+                         "max_yaw_rate": c.commands.max_yaw_rate},
+            "observations": self.observations.layouts(),
+        }
+
     @property
     def mean_terrain_level(self) -> float:
         return float(self.env_levels.float().mean())
