@@ -37,7 +37,8 @@ def test_vecenv_contract(env):
 
 
 def test_every_default_reward_term_has_a_weight_and_a_function():
-    assert set(DEFAULT_WEIGHTS) == set(rewards.REWARD_TERMS)
+    assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
+    assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
     assert all(w != 0 for w in DEFAULT_WEIGHTS.values())
     assert len(DEFAULT_WEIGHTS) == 20  # paper Table III: 3 task + 8 gait + 9 regularization
 

@@ -10,6 +10,7 @@ import torch
 
 from dbhl.errors import DbhlError
 from dbhl.task.history import HistoryBuffer
+from dbhl.task.math import yaw_of
 from dbhl.task.observations import (
     BASE_ANG_VEL,
     COMMAND,
@@ -32,7 +33,6 @@ from dbhl.task.observations import (
     privileged_term,
     projected_gravity,
     quat_rotate_inverse,
-    yaw_from_quat,
 )
 from dbhl.task.symmetry import ObsMirror
 
@@ -286,7 +286,7 @@ def test_height_scan_xy_turns_with_yaw_only():
     forward = xy[0, 16 * 11 + 5] - pos[0, :2]  # the point (0.8, 0)
     assert torch.allclose(forward, 0.8 * torch.tensor([math.cos(yaw), math.sin(yaw)],
                                                       dtype=torch.float64))
-    assert torch.allclose(yaw_from_quat(quat), torch.full((2,), yaw, dtype=torch.float64))
+    assert torch.allclose(yaw_of(quat), torch.full((2,), yaw, dtype=torch.float64))
     z = height_scan_values(pos[:, 2], torch.zeros(2, 187, dtype=torch.float64), offset=1.0)
     assert torch.allclose(z, torch.full((2, 187), -0.1, dtype=torch.float64))
 

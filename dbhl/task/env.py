@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 
-import mujoco
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
@@ -23,7 +22,7 @@ from dbhl.sim import make_backend
 from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
-from dbhl.task.math import quat_rotate_inverse, wrap_angle, yaw_rotate
+from dbhl.task.math import wrap_angle
 from dbhl.task.observe import make_observations
 from dbhl.task.randomization import Randomizer
 from dbhl.task.rewards import REWARD_TERMS, RewardContext
@@ -329,18 +328,3 @@ class DbhlEnv(VecEnv):
     @property
     def mean_terrain_level(self) -> float:
         return float(self.env_levels.float().mean())
-
-    # helpers for observations
-    def height_field_points(self, points_local: torch.Tensor) -> torch.Tensor:
-        """World heights at robot-frame points (P, 2) around each base, turned by its yaw."""
-        s = self.state
-        xy = s.base_pos[:, None, :2] + yaw_rotate(s.yaw, points_local[None].expand(
-            self.num_envs, -1, -1))
-        return self.queries.height(xy)
-
-    def base_lin_vel_local(self) -> torch.Tensor:
-        return quat_rotate_inverse(self.state.base_quat, self.state.base_lin_vel_world)
-
-
-def model_total_mass(model: mujoco.MjModel) -> float:
-    return float(model.body_subtreemass[model.body("pelvis").id])

@@ -26,10 +26,3 @@ def yaw_of(q: torch.Tensor) -> torch.Tensor:
 
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + torch.pi, 2.0 * torch.pi) - torch.pi
-
-
-def yaw_rotate(yaw: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
-    """Rotate planar points xy (N, P, 2) by yaw (N,)."""
-    c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
-    x, y = xy[..., 0], xy[..., 1]
-    return torch.stack([c * x - s * y, s * x + c * y], dim=-1)

@@ -42,6 +42,7 @@ from dbhl.errors import DbhlError, check_choice
 from dbhl.robot.figures import load_figures
 from dbhl.robot.mirror import MirrorMap, controlled_mirror_map
 from dbhl.task.history import HistoryBuffer
+from dbhl.task.math import quat_rotate_inverse, yaw_of
 from dbhl.task.symmetry import MIRROR_KINDS, PAIR_INNER_KINDS, name_mirror, term_mirror
 
 HISTORY_ORDER = "oldest_first"
@@ -477,20 +478,6 @@ def make_tensordict(groups: Mapping[str, torch.Tensor]) -> TensorDict:
 # ---------------------------------------------------------------- frames and the height scan
 
 
-def yaw_from_quat(quat: torch.Tensor) -> torch.Tensor:
-    """Heading angle of (..., 4) quaternions (w, x, y, z)."""
-    w, x, y, z = quat.unbind(-1)
-    return torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def quat_rotate_inverse(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """R(quat)^T v for (..., 4) unit quaternions (w, x, y, z) and (..., 3) vectors: a world
-    vector in the body frame."""
-    w, u = quat[..., :1], quat[..., 1:]
-    t = 2.0 * torch.cross(u, v, dim=-1)
-    return v - w * t + torch.cross(u, t, dim=-1)
-
-
 def projected_gravity(quat: torch.Tensor) -> torch.Tensor:
     """The unit gravity direction (0, 0, -1) in the body frame of (..., 4) quaternions."""
     down = torch.zeros(quat.shape[:-1] + (3,), dtype=quat.dtype, device=quat.device)
@@ -513,7 +500,7 @@ def height_scan_xy(points: torch.Tensor, base_pos: torch.Tensor,
                    base_quat: torch.Tensor) -> torch.Tensor:
     """World (x, y) of the scan points: (P, 2) yaw-frame points, (N, >=2) base positions and
     (N, 4) base quaternions (w, x, y, z) -> (N, P, 2). Only the base's yaw turns the grid."""
-    yaw = yaw_from_quat(base_quat)
+    yaw = yaw_of(base_quat)
     c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
     px, py = points[None, :, 0], points[None, :, 1]
     x = c * px - s * py + base_pos[:, None, 0]
@@ -525,3 +512,4 @@ def height_scan_values(base_z: torch.Tensor, terrain_z: torch.Tensor,
                        offset: float = HeightScanConfig.offset) -> torch.Tensor:
     """The raw height-scan term: base z (N,) - terrain z (N, P) - offset (clip comes later)."""
     return base_z[:, None] - terrain_z - offset
+

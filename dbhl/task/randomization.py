@@ -21,6 +21,7 @@ from dbhl.errors import DbhlError, check_choice, check_range
 from dbhl.robot.build import ROOT, TORSO
 from dbhl.robot.figures import RobotFigures, load_figures
 from dbhl.sim.backend import SimBackend
+from dbhl.task.math import quat_rotate_inverse
 
 Range = tuple[float, float]
 
@@ -266,13 +267,6 @@ def rfi_torques(rfi_scale: torch.Tensor, effort_limit: torch.Tensor, step_fracti
     n, j = rfi_scale.shape[0], effort_limit.shape[0]
     u = torch.rand((n, j), generator=generator, device=rfi_scale.device, dtype=rfi_scale.dtype)
     return (2.0 * u - 1.0) * step_fraction * rfi_scale * effort_limit
-
-
-def quat_rotate_inverse(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
-    """Rotate world vectors (N, 3) into the frames of unit quaternions (N, 4, w x y z)."""
-    w, u = quat[:, :1], -quat[:, 1:]  # the conjugate rotates world -> body
-    t = 2.0 * torch.cross(u, vec, dim=1)
-    return vec + w * t + torch.cross(u, t, dim=1)
 
 
 def _as_ids(ids: torch.Tensor | None, n: int, device: torch.device) -> torch.Tensor:

@@ -162,6 +162,7 @@ def collision(ctx: RewardContext) -> torch.Tensor:
 
 
 RewardFn = Callable[[RewardContext], torch.Tensor]
+# every term the env can compute, by name; baselines add theirs (dbhl.task.urg)
 REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn for fn in (
         lin_vel_tracking, ang_vel_tracking, low_speed,
@@ -171,3 +172,4 @@ REWARD_TERMS: dict[str, RewardFn] = {
         torque, joint_velocity, joint_position_limit, collision,
     )
 }
+DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)  # paper Table III, in the learner's order
