@@ -105,8 +105,8 @@ def test_curriculum_moves_levels_legged_gym_style(env):
 
 
 def test_variants_are_registered_and_differ():
-    assert {"dbhl", "dbhl-no-upper", "dbhl-no-zmp", "dbhl-noise-0", "dbhl-noise-0.1"} <= set(
-        task_names())
+    assert {"dbhl", "dbhl-no-upper", "urg", "dbhl-no-zmp", "dbhl-noise-0",
+            "dbhl-noise-0.1"} <= set(task_names())
     legs = DbhlEnv(make_task_config("dbhl-no-upper", num_envs=2, track="flat_0.35"))
     assert legs.num_actions == 12
     assert legs.get_observations()["policy"].shape == (2, 279)  # same contract, last action 21

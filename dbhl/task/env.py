@@ -317,7 +317,8 @@ class DbhlEnv(VecEnv):
                         "kp": figs.joint(n).kp, "kd": figs.joint(n).kd,
                         "effort_limit": figs.joint(n).effort_limit}
                        for n in figs.motor_order],
-            "observed_joints": list(self.obs_joints),
+            "observed_joints": list(getattr(self.observations, "observed_joints",
+                                            self.obs_joints)),
             "commands": {"vx": list(c.commands.vx), "vy": list(c.commands.vy),
                          "yaw_rate": "clip(heading_gain * wrap(0 - yaw), +-max_yaw_rate)",
                          "heading_gain": c.commands.heading_gain,

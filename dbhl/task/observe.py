@@ -4,7 +4,7 @@ and handed to the generic ObservationManager (observations.py) for noise, scale 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import torch
 from tensordict import TensorDict
@@ -77,11 +77,21 @@ class TaskObservations:
         return obs.make_tensordict(self.manager.compute(self.raw_terms(s)))
 
 
+class ObservationSet(Protocol):
+    """What the env needs of an observation builder."""
+
+    groups: tuple[obs.ObsGroup, ...]
+
+    def compute(self, s: RobotState, reset_ids: torch.Tensor | None = None) -> TensorDict: ...
+
+    def layouts(self) -> dict[str, list[dict]]: ...
+
+
 # observation set name -> builder; baselines register theirs here (see dbhl.task.urg)
-OBSERVATION_SETS: dict[str, Callable[[DbhlEnv], TaskObservations]] = {"dbhl": TaskObservations}
+OBSERVATION_SETS: dict[str, Callable[[DbhlEnv], ObservationSet]] = {"dbhl": TaskObservations}
 
 
-def make_observations(name: str, env: DbhlEnv) -> TaskObservations:
+def make_observations(name: str, env: DbhlEnv) -> ObservationSet:
     from dbhl.errors import check_choice
 
     check_choice("observation set", name, tuple(OBSERVATION_SETS))

@@ -41,10 +41,18 @@ def _with_action_noise(sigma: float) -> Callable[[], TaskConfig]:
     return make
 
 
+def urg() -> TaskConfig:
+    """The Unitree RL Gym baseline: legs only, phase-based gait rewards, its own observations."""
+    from dbhl.task.urg import urg as urg_config
+
+    return urg_config()
+
+
 TASKS: dict[str, Callable[[], TaskConfig]] = {
     "dbhl": dbhl,
     "dbhl-no-upper": dbhl_no_upper,
     "dbhl-no-zmp": dbhl_no_zmp,
+    "urg": urg,
     **{f"dbhl-noise-{s:g}": _with_action_noise(s) for s in (0.0, 0.01, 0.03, 0.1)},
 }
 

@@ -5,7 +5,8 @@ What URG is, as design.md describes it ("Reference numbers"): the 12 leg joints 
 (left leg phase = (t mod T) / T, right leg offset by half a period, a leg in stance while its
 phase < 0.55); the actor sees 47 proprioceptive values with sin/cos of the phase, the critic
 those plus the base linear velocity and (as the paper added it) the 187-point height field;
-17 reward terms, weights per second, summed and clipped at 0 (only-positive rewards).
+URG's 15 weighted reward terms (its feet_air_time and collision weigh 0), weights per
+second, summed and clipped at 0 (only-positive rewards).
 
 Importing this module registers the URG reward terms (`urg_*`) in
 `dbhl.task.rewards.REWARD_TERMS` and the "urg" observation set in
@@ -78,9 +79,9 @@ URG_WEIGHTS: dict[str, float] = {
     "orientation": -1.0,
     "base_height": -10.0,
     "urg_dof_acc": -2.5e-7,
-    "joint_velocity": -1e-3,  # URG dof_vel
+    "urg_dof_vel": -1e-3,
     "urg_action_rate": -0.01,
-    "joint_position_limit": -5.0,  # URG dof_pos_limits
+    "urg_dof_pos_limits": -5.0,
     "urg_alive": 0.15,
     "urg_hip_pos": -1.0,
     "urg_contact_no_vel": -0.2,
@@ -156,9 +157,31 @@ def urg_ang_vel_xy(ctx: RewardContext) -> torch.Tensor:
     return torch.sum(ctx.state.base_ang_vel[:, :2] ** 2, dim=1)
 
 
+@lru_cache(maxsize=8)
+def _leg_ids(device: torch.device) -> torch.Tensor:
+    """Motor-order indices of the 12 leg joints: URG's H1-2 model (its 12-dof URDF, upper body
+    welded) has no other dofs, so its dof terms sum over these."""
+    motors = load_figures().motor_order
+    return torch.tensor([motors.index(j) for j in leg_joints()], device=device)
+
+
+def urg_dof_vel(ctx: RewardContext) -> torch.Tensor:
+    """‖q̇‖² of the leg joints (DBHL's joint_velocity, over URG's dofs)."""
+    qd = ctx.state.qd
+    return torch.sum(qd[:, _leg_ids(qd.device)] ** 2, dim=1)
+
+
 def urg_dof_acc(ctx: RewardContext) -> torch.Tensor:
-    """‖q̈‖² over the control step, every hinge (as DBHL's joint_velocity sums them)."""
-    return torch.sum(ctx.joint_acc**2, dim=1)
+    """‖q̈‖² of the leg joints over the control step."""
+    acc = ctx.joint_acc
+    return torch.sum(acc[:, _leg_ids(acc.device)] ** 2, dim=1)
+
+
+def urg_dof_pos_limits(ctx: RewardContext) -> torch.Tensor:
+    """Leg angles outside the soft limits, summed (DBHL's joint_position_limit, URG's dofs)."""
+    ids = _leg_ids(ctx.state.q.device)
+    q, lim = ctx.state.q[:, ids], ctx.soft_limits[ids]
+    return torch.sum(torch.clamp(lim[:, 0] - q, min=0) + torch.clamp(q - lim[:, 1], min=0), dim=1)
 
 
 def urg_action_rate(ctx: RewardContext) -> torch.Tensor:
@@ -171,8 +194,8 @@ def urg_alive(ctx: RewardContext) -> torch.Tensor:
 
 
 @lru_cache(maxsize=8)
-def _hip_roll_yaw_ids(device: torch.device, robot: str = "h1_2") -> torch.Tensor:
-    motors = load_figures(robot).motor_order
+def _hip_roll_yaw_ids(device: torch.device) -> torch.Tensor:
+    motors = load_figures().motor_order
     ids = [i for i, j in enumerate(motors) if "hip_roll" in j or "hip_yaw" in j]
     return torch.tensor(ids, device=device)
 
@@ -205,8 +228,9 @@ def urg_contact(ctx: RewardContext) -> torch.Tensor:
 
 URG_REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn for fn in (
-        urg_lin_vel_z, urg_ang_vel_xy, urg_dof_acc, urg_action_rate, urg_alive, urg_hip_pos,
-        urg_contact_no_vel, urg_feet_swing_height, urg_contact,
+        urg_lin_vel_z, urg_ang_vel_xy, urg_dof_vel, urg_dof_acc, urg_action_rate,
+        urg_dof_pos_limits, urg_alive, urg_hip_pos, urg_contact_no_vel, urg_feet_swing_height,
+        urg_contact,
     )
 }
 
