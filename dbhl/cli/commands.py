@@ -120,3 +120,18 @@ def demo(args: argparse.Namespace) -> int:
     print(table)
     print(f"\ndemo report: {out / 'README.md'}")
     return 0
+
+
+def play(args: argparse.Namespace) -> int:
+    """Step a task with a policy; show world 0 in the viewer or record an mp4."""
+    from dbhl.viz.gl import choose_gl_backend, import_mujoco
+
+    choose_gl_backend()  # before mujoco is imported: egl when there is no display
+    import_mujoco()
+    from dbhl.viz.play import PlayConfig, run_play, summary
+
+    cfg = PlayConfig(task=args.task, policy=args.policy, video=args.video, track=args.track,
+                     seconds=args.seconds, worlds=args.worlds, seed=args.seed,
+                     width=args.width, height=args.height)
+    print(summary(run_play(cfg)))
+    return 0

@@ -41,6 +41,25 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="out/demo")
     d.add_argument("--worlds", type=int, default=256)
     d.set_defaults(func=commands.demo)
+
+    pl = sub.add_parser(
+        "play", help="step a task with a policy: MuJoCo's viewer, or an mp4 with --video",
+        description="Step a task with a policy and watch world 0 in real time in MuJoCo's "
+        "passive viewer (needs a display), or record it offscreen to an mp4 (50 fps). Overlay: "
+        "support centre p_csp green, ZMP red, zero-moment line yellow. "
+        "--policy zero holds the default pose through the PD and falls within ~1-2 s (the "
+        "training gains cannot hold a stand): that is expected.")
+    pl.add_argument("--task", default="dbhl", help="a registered task (default dbhl)")
+    pl.add_argument("--policy", default="zero",
+                    help="zero (default-pose targets) or random (Gaussian actions, std 0.5)")
+    pl.add_argument("--video", help="record offscreen to this .mp4 instead of the viewer")
+    pl.add_argument("--track", help="a named track (dbhl terrain --list); default: the grid")
+    pl.add_argument("--seconds", type=float, default=10.0, help="simulated time (default 10)")
+    pl.add_argument("--worlds", type=int, default=1, help="worlds stepped; world 0 is shown")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--width", type=int, default=640, help="video width (px)")
+    pl.add_argument("--height", type=int, default=480, help="video height (px)")
+    pl.set_defaults(func=commands.play)
     return p
 
 

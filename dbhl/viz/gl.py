@@ -52,5 +52,27 @@ def offscreen_hint() -> str:
     return f"{pkgs}; set MUJOCO_GL before mujoco is imported"
 
 
-def mujoco_imported() -> bool:
-    return "mujoco" in sys.modules
+def import_mujoco() -> None:
+    """Import mujoco (which fixes the GL backend) or fail in one line: MuJoCo raises at import
+    when MUJOCO_GL names a backend whose library is missing (osmesa without libosmesa6)."""
+    try:
+        import mujoco  # noqa: F401
+    except (ImportError, AttributeError, OSError, RuntimeError) as err:
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise DbhlError(f"importing mujoco with MUJOCO_GL={backend_in_effect()} failed ({first});"
+                        f" {offscreen_hint()}") from None
+
+
+def check_window_system() -> None:
+    """A one-line DbhlError unless GLFW can open windows (the passive viewer needs it)."""
+    import warnings
+
+    import glfw
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ok = glfw.init()
+    if not ok:
+        where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or "none"
+        raise DbhlError(f"cannot open a window on display {where!r} (GLFW failed to "
+                        "initialize): pass --video OUT.mp4 to record offscreen")

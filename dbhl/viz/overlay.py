@@ -15,8 +15,8 @@ from dbhl.task import zmp as zmp_lib
 GREEN = (0.1, 0.9, 0.2, 1.0)
 RED = (0.95, 0.1, 0.1, 1.0)
 YELLOW = (1.0, 0.85, 0.0, 0.8)
-SPHERE_RADIUS = 0.035
-LINE_RADIUS = 0.008
+SPHERE_RADIUS = 0.045
+LINE_RADIUS = 0.012
 ZML_HEIGHT = 1.5  # m above the ground under p_csp: the ZML's top end
 
 
