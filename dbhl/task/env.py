@@ -8,6 +8,7 @@ vector (the reward-vector critic's targets), episode sums per term and the ZMP q
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from rsl_rl.env import VecEnv
@@ -23,11 +24,24 @@ from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
 from dbhl.task.math import wrap_angle
+from dbhl.task.observations import height_scan_points, height_scan_xy
 from dbhl.task.observe import make_observations
 from dbhl.task.randomization import Randomizer
 from dbhl.task.rewards import REWARD_TERMS, RewardContext
 from dbhl.task.state import RobotState, StateReader
 from dbhl.terrain import TerrainQueries, make_grid, make_track
+
+
+@dataclass
+class TerrainProbe:
+    """The terrain around one state, from a single batched query (one pass over the tiles)."""
+
+    base_ground: torch.Tensor  # (N,) surface under the pelvis
+    base_ref: torch.Tensor  # (N,) walkway top on the tile's centreline at the pelvis' x
+    sole_ground: torch.Tensor  # (N, 2) surface under each sole centre
+    sole_ref: torch.Tensor  # (N, 2) walkway top on the centreline at each sole's x
+    sole_edge: torch.Tensor  # (N, 2) signed distance of each sole centre to the walkway edge
+    scan: torch.Tensor  # (N, P) surface at the height-field points (base yaw frame)
 
 
 class DbhlEnv(VecEnv):
@@ -51,6 +65,10 @@ class DbhlEnv(VecEnv):
         self.sim = make_backend(backend, self.model, self.num_envs, nthread=cfg.sim.nthread)
         self.queries = TerrainQueries(self.terrain, device=self.device, dtype=self.dtype)
         self.reader = StateReader(self.model, self.device, self.dtype)
+        hs = cfg.observations.height_scan
+        self.scan_points = height_scan_points(hs.num_x, hs.num_y, hs.spacing, device=self.device,
+                                              dtype=self.dtype)
+        self._probe_of: tuple[int, TerrainProbe] | None = None
         self.fall_touch_ids = torch.tensor(
             [list(TOUCH_SENSORS).index(n) for n in ("pelvis_touch", "upper_body_touch")],
             device=self.device)
@@ -184,9 +202,8 @@ class DbhlEnv(VecEnv):
         self.air_time = torch.where(contact, torch.zeros_like(self.air_time), self.air_time)
         self.was_contact = contact
 
-        sole_xy = s.sole_pos[:, :, :2]
-        height, edge = self.queries.height_and_edge_distance(sole_xy)
-        base_ground = self.queries.height(s.base_pos[:, :2])
+        probe = self.probe(s)
+        height, edge, base_ground = probe.sole_ground, probe.sole_edge, probe.base_ground
         force, torque = zmp_lib.ground_wrench(s.foot_contacts)
         self._zmp = zmp_lib.zmp_distance(force, torque, s.sole_pos, contact,
                                          ground_z=height.min(dim=1).values)
@@ -222,12 +239,9 @@ class DbhlEnv(VecEnv):
                       ) -> tuple[torch.Tensor, torch.Tensor]:
         t = self.cfg.terminations
         tilt = s.projected_gravity[:, 2] > -math.cos(t.max_tilt)
-        # the walkway's top along the tile's centreline, under the base and under each sole
-        yc = self.env_origins[:, 1:2]
-        base_ref = self.queries.height(torch.stack([s.base_pos[:, 0:1], yc], -1))[:, 0]
-        sole_ref = self.queries.height(torch.stack([s.sole_pos[:, :, 0], yc.expand(-1, 2)], -1))
-        low = s.base_pos[:, 2] - base_ref < t.min_base_height
-        off_path = (s.sole_pos[:, :, 2] < sole_ref - t.foot_drop).any(dim=1)
+        probe = self.probe(s)  # the walkway's top along the tile's centreline
+        low = s.base_pos[:, 2] - probe.base_ref < t.min_base_height
+        off_path = (s.sole_pos[:, :, 2] < probe.sole_ref - t.foot_drop).any(dim=1)
         non_finite = ~torch.isfinite(s.base_pos).all(dim=1)
         terminated = tilt | low | off_path | non_finite
         if t.body_contact_ends:  # knees and thighs may touch (the collision penalty), not these
@@ -293,6 +307,25 @@ class DbhlEnv(VecEnv):
         log["/episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
         log["/sim/unstable_worlds"] = float(unstable)
         log["/sim/unstable_total"] = float(self.unstable_total)
+
+    def probe(self, s: RobotState) -> TerrainProbe:
+        """Terrain heights and edge distances around state `s`, computed once per state."""
+        if self._probe_of is not None and self._probe_of[0] == id(s):
+            return self._probe_of[1]
+        yc = self.env_origins[:, 1:2]
+        points = torch.cat([
+            s.base_pos[:, None, :2],
+            torch.stack([s.base_pos[:, 0:1], yc], -1),
+            torch.stack([s.sole_pos[:, :, 0], yc.expand(-1, 2)], -1),
+            height_scan_xy(self.scan_points, s.base_pos, s.base_quat),
+        ], dim=1)
+        heights = self.queries.height(points)
+        sole_ground, sole_edge = self.queries.height_and_edge_distance(s.sole_pos[:, :, :2])
+        probe = TerrainProbe(base_ground=heights[:, 0], base_ref=heights[:, 1],
+                             sole_ground=sole_ground, sole_ref=heights[:, 2:4],
+                             sole_edge=sole_edge, scan=heights[:, 4:])
+        self._probe_of = (id(s), probe)
+        return probe
 
     def contract(self) -> dict:
         """What a deployment needs to run a policy of this task, JSON-serialisable: the joints

@@ -36,9 +36,6 @@ class TaskObservations:
         self.manager = obs.ObservationManager(self.groups, env.num_envs, env.device, env.dtype,
                                               seed=env.cfg.seed + 1)
         self.manager.train(env.training)
-        hs = cfg.height_scan
-        self.scan_points = obs.height_scan_points(hs.num_x, hs.num_y, hs.spacing,
-                                                  device=env.device, dtype=env.dtype)
         # where each action lands among the 21 controlled joints (the last-action term)
         self.action_slots = torch.tensor([env.obs_joints.index(j) for j in env.action_joints],
                                          device=env.device)
@@ -51,8 +48,7 @@ class TaskObservations:
         ids = env.obs_ids
         last = torch.zeros(env.num_envs, len(env.obs_joints), device=env.device, dtype=env.dtype)
         last[:, self.action_slots] = env.actions
-        ground = env.queries.height(s.base_pos[:, :2])
-        scan_xy = obs.height_scan_xy(self.scan_points, s.base_pos, s.base_quat)
+        probe = env.probe(s)
         raw = {
             obs.COMMAND: env.command,
             obs.JOINT_POS: s.q[:, ids] - env.default_q[ids],
@@ -61,9 +57,9 @@ class TaskObservations:
             obs.PROJECTED_GRAVITY: s.projected_gravity,
             obs.LAST_ACTION: last,
             "base_lin_vel": s.base_lin_vel,
-            "base_height": (s.base_pos[:, 2] - ground)[:, None],
+            "base_height": (s.base_pos[:, 2] - probe.base_ground)[:, None],
             "foot_contact": zmp_lib.foot_contact(s.foot_contacts).to(env.dtype),
-            obs.HEIGHT_SCAN: obs.height_scan_values(s.base_pos[:, 2], env.queries.height(scan_xy),
+            obs.HEIGHT_SCAN: obs.height_scan_values(s.base_pos[:, 2], probe.scan,
                                                     self.cfg.height_scan.offset),
         }
         rand = env.randomizer

@@ -315,9 +315,6 @@ class UrgObservations:
         self.manager = obs.ObservationManager(self.groups, env.num_envs, env.device, env.dtype,
                                               seed=env.cfg.seed + 1)
         self.manager.train(env.training)
-        hs = cfg.height_scan
-        self.scan_points = obs.height_scan_points(hs.num_x, hs.num_y, hs.spacing,
-                                                  device=env.device, dtype=env.dtype)
 
     def layouts(self) -> dict[str, list[dict]]:
         return self.manager.layouts()
@@ -331,7 +328,6 @@ class UrgObservations:
 
     def raw_terms(self, s: RobotState) -> dict[str, torch.Tensor]:
         env, ids = self.env, self.env.action_ids
-        scan_xy = obs.height_scan_xy(self.scan_points, s.base_pos, s.base_quat)
         return {
             obs.BASE_ANG_VEL: s.base_ang_vel,
             obs.PROJECTED_GRAVITY: s.projected_gravity,
@@ -341,7 +337,7 @@ class UrgObservations:
             obs.LAST_ACTION: env.actions,
             GAIT_PHASE: phase_features(self.episode_time(), self.gait),
             BASE_LIN_VEL: s.base_lin_vel,
-            obs.HEIGHT_SCAN: obs.height_scan_values(s.base_pos[:, 2], env.queries.height(scan_xy),
+            obs.HEIGHT_SCAN: obs.height_scan_values(s.base_pos[:, 2], env.probe(s).scan,
                                                     self.cfg.height_scan.offset),
         }
 
