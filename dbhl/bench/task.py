@@ -1,5 +1,7 @@
 """Task throughput: the full environment (observations, every reward, randomization on, random
-actions) against bare `mujoco.batch` physics of the same worlds, measured in the same run.
+actions) against bare `mujoco.batch` physics of the same worlds (the env's model with the env's
+per-world randomized fields, its spawn states, PD targets of the same distribution), measured in
+the same run.
 
 The two take turns in blocks of control steps so machine-load drift hits both alike. The
 task's wall time is split into physics (the backend's step calls) and the rest (task).
@@ -51,8 +53,10 @@ def run_task_bench(cfg: TaskBenchConfig | None = None) -> dict:
     env.sim.step = timed
     gen = torch.Generator().manual_seed(cfg.seed)
 
-    raw = Batch(env.model, cfg.num_worlds, nthread=env.cfg.sim.nthread,
-                persistent=True)
+    raw = Batch(env.model, cfg.num_worlds, nthread=env.cfg.sim.nthread, persistent=True)
+    for name, values in env.sim.per_world_fields.items():  # the same randomized worlds
+        raw.expand(name)[:] = values.numpy()
+    raw.set_const()
     qpos, qvel, ctrl = raw.bind("qpos"), raw.bind("qvel"), raw.bind("ctrl")
     raw.bind("sensordata")
     rng = np.random.default_rng(cfg.seed)

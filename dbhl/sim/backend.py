@@ -125,6 +125,11 @@ class SimBackend(abc.ABC):
     def model_field(self, name: str) -> torch.Tensor:
         """Live (N, ...) per-world values of a model field in RANDOMIZABLE_FIELDS."""
 
+    @property
+    @abc.abstractmethod
+    def per_world_fields(self) -> dict[str, torch.Tensor]:
+        """The model fields made per-world so far (name -> live (N, ...) tensor)."""
+
     @abc.abstractmethod
     def commit_model_fields(self, ids: torch.Tensor | None = None) -> None:
         """Make written model fields take effect (recompute derived constants)."""

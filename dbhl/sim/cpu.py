@@ -153,6 +153,10 @@ class CpuBackend(SimBackend):
             self._model_fields[name] = torch.from_numpy(self.batch.expand(name))
         return self._model_fields[name]
 
+    @property
+    def per_world_fields(self) -> dict[str, torch.Tensor]:
+        return dict(self._model_fields)
+
     def commit_model_fields(self, ids: torch.Tensor | None = None) -> None:
         if needs_setconst(set(self._model_fields)):
             self.batch.set_const(None if ids is None else _np_ids(ids))
