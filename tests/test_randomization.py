@@ -10,9 +10,10 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import home_state
 
 from dbhl.errors import DbhlError
-from dbhl.scene import HOME_KEY, build_scene
+from dbhl.scene import HOME_KEY
 from dbhl.sim import make_backend
 from dbhl.task.randomization import (
     ActionDelayConfig,
@@ -40,16 +41,8 @@ FIELDS = ("body_mass", "body_ipos", "body_inertia", "geom_friction", "actuator_g
           "actuator_biasprm", "dof_armature", "dof_damping")
 
 
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return build_scene()
-
-
 def _home(model, n=N):
-    key = model.key(HOME_KEY).id
-    q = torch.tensor(model.key_qpos[key]).repeat(n, 1)
-    return q, torch.zeros(n, model.nv, dtype=torch.float64), torch.tensor(
-        model.key_ctrl[key]).repeat(n, 1)
+    return home_state(model, n)
 
 
 def _randomized(model, cfg=None, n=N, seed=0):

@@ -6,25 +6,18 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import home_state
 
 from dbhl.errors import DbhlError
-from dbhl.scene import HOME_KEY, build_scene
+from dbhl.scene import HOME_KEY
 from dbhl.sim import make_backend
 from dbhl.sim.cpu import CpuBackend
 
 N = 4
 
 
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return build_scene()
-
-
 def _home(model, n=N):
-    key = model.key(HOME_KEY).id
-    q = torch.tensor(model.key_qpos[key]).repeat(n, 1)
-    return q, torch.zeros(n, model.nv, dtype=torch.float64), torch.tensor(
-        model.key_ctrl[key]).repeat(n, 1)
+    return home_state(model, n)
 
 
 def _started(model, n=N, **kw) -> CpuBackend:
