@@ -134,3 +134,15 @@ def test_contract_describes_the_observations_and_actions(env):
                      "last_action"]
     assert c["actions"]["joints"] == list(env.action_joints) and len(c["joints"]) == 27
     assert c["control_dt"] == 0.02 and c["actions"]["scale"] == 0.25
+
+
+def test_terrain_probe_after_resets_equals_a_fresh_one(env):
+    """After resets only the reset worlds' probe is recomputed; it must equal a full probe."""
+    act, resets = _random(env, scale=1.0, seed=5), 0
+    for _ in range(40):
+        _, _, dones, _ = env.step(act())
+        resets += int(dones.sum())
+        cached, full = env.probe(env.state), env._probe_rows(env.state, None)
+        for k in vars(full):
+            torch.testing.assert_close(getattr(cached, k), getattr(full, k))
+    assert resets > 0

@@ -177,7 +177,7 @@ class DbhlEnv(VecEnv):
         if len(reset_ids):
             self._log_episodes(reset_ids, int(unstable.sum()))
             self._reset(reset_ids)
-            self.state = self.reader.read(self.sim)
+            self._refresh(reset_ids)
         self._obs = self.observations.compute(self.state, reset_ids=reset_ids)
         return self._obs, reward, dones.to(self.dtype), self.extras
 
@@ -308,24 +308,40 @@ class DbhlEnv(VecEnv):
         log["/sim/unstable_worlds"] = float(unstable)
         log["/sim/unstable_total"] = float(self.unstable_total)
 
+    def _refresh(self, ids: torch.Tensor) -> None:
+        """Read the state after resetting worlds `ids`; only their terrain probe is recomputed
+        (the other worlds did not move)."""
+        old = self.probe(self.state)
+        self.state = fresh = self.reader.read(self.sim)
+        part = self._probe_rows(fresh, ids)
+        merged = TerrainProbe(**{k: getattr(old, k).clone() for k in vars(old)})
+        for k in vars(merged):
+            getattr(merged, k)[ids] = getattr(part, k)
+        self._probe_of = (id(fresh), merged)
+
     def probe(self, s: RobotState) -> TerrainProbe:
         """Terrain heights and edge distances around state `s`, computed once per state."""
         if self._probe_of is not None and self._probe_of[0] == id(s):
             return self._probe_of[1]
-        yc = self.env_origins[:, 1:2]
-        points = torch.cat([
-            s.base_pos[:, None, :2],
-            torch.stack([s.base_pos[:, 0:1], yc], -1),
-            torch.stack([s.sole_pos[:, :, 0], yc.expand(-1, 2)], -1),
-            height_scan_xy(self.scan_points, s.base_pos, s.base_quat),
-        ], dim=1)
-        heights = self.queries.height(points)
-        sole_ground, sole_edge = self.queries.height_and_edge_distance(s.sole_pos[:, :, :2])
-        probe = TerrainProbe(base_ground=heights[:, 0], base_ref=heights[:, 1],
-                             sole_ground=sole_ground, sole_ref=heights[:, 2:4],
-                             sole_edge=sole_edge, scan=heights[:, 4:])
+        probe = self._probe_rows(s, None)
         self._probe_of = (id(s), probe)
         return probe
+
+    def _probe_rows(self, s: RobotState, ids: torch.Tensor | None) -> TerrainProbe:
+        rows = slice(None) if ids is None else ids
+        base_pos, base_quat, sole_pos = s.base_pos[rows], s.base_quat[rows], s.sole_pos[rows]
+        yc = self.env_origins[rows, 1:2]
+        points = torch.cat([
+            base_pos[:, None, :2],
+            torch.stack([base_pos[:, 0:1], yc], -1),
+            torch.stack([sole_pos[:, :, 0], yc.expand(-1, 2)], -1),
+            height_scan_xy(self.scan_points, base_pos, base_quat),
+        ], dim=1)
+        heights = self.queries.height(points)
+        sole_ground, sole_edge = self.queries.height_and_edge_distance(sole_pos[:, :, :2])
+        return TerrainProbe(base_ground=heights[:, 0], base_ref=heights[:, 1],
+                            sole_ground=sole_ground, sole_ref=heights[:, 2:4],
+                            sole_edge=sole_edge, scan=heights[:, 4:])
 
     def contract(self) -> dict:
         """What a deployment needs to run a policy of this task, JSON-serialisable: the joints
