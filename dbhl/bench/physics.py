@@ -68,8 +68,9 @@ class _BackendLoop:
         self.unstable += self.be.step(self.substeps).num_unstable
 
 
-class _RawLoop:
-    """The same workload written directly against mujoco.batch (the floor)."""
+class RawBatchLoop:
+    """The workload written directly against mujoco.batch (the floor): from `qpos0` at rest,
+    PD targets `targets[k]` at control step k, `substeps` physics steps each."""
 
     def __init__(self, model, cfg: BenchConfig, qpos0: np.ndarray, targets: np.ndarray) -> None:
         self.batch = Batch(model, cfg.num_worlds, nthread=cfg.nthread, persistent=True)
@@ -137,7 +138,7 @@ def run_physics_bench(cfg: BenchConfig | None = None) -> dict:
     model = build_scene(terrain)
     qpos0, targets = _workload(model, origins, cfg)
     world_steps = cfg.num_worlds * cfg.control_steps * cfg.substeps
-    raw, ours = _RawLoop(model, cfg, qpos0, targets), _BackendLoop(model, cfg, qpos0, targets)
+    raw, ours = RawBatchLoop(model, cfg, qpos0, targets), _BackendLoop(model, cfg, qpos0, targets)
     raw_t, backend_t = _time_interleaved([raw, ours], cfg)
     del raw
     st_time, st_steps = _time_single_thread(model, cfg, qpos0, targets)

@@ -12,11 +12,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 import torch
-from mujoco.batch import Batch
 
+from dbhl.bench.physics import BenchConfig, RawBatchLoop
 from dbhl.task.env import DbhlEnv
 from dbhl.task.registry import make_task_config
 
@@ -49,31 +48,30 @@ class _Timed:
 def run_task_bench(cfg: TaskBenchConfig | None = None) -> dict:
     cfg = cfg or TaskBenchConfig()
     env = DbhlEnv(make_task_config(cfg.task, num_envs=cfg.num_worlds, seed=cfg.seed))
+    spawn = env.sim.qpos.numpy().copy()  # every world at its spawn point
     timed = _Timed(env.sim.step)
     env.sim.step = timed
     gen = torch.Generator().manual_seed(cfg.seed)
 
-    raw = Batch(env.model, cfg.num_worlds, nthread=env.cfg.sim.nthread, persistent=True)
-    for name, values in env.sim.per_world_fields.items():  # the same randomized worlds
-        raw.expand(name)[:] = values.numpy()
-    raw.set_const()
-    qpos, qvel, ctrl = raw.bind("qpos"), raw.bind("qvel"), raw.bind("ctrl")
-    raw.bind("sensordata")
+    # the floor: the env's own randomized worlds from their spawn states, PD targets drawn like
+    # the env's random actions (default + action_scale * N(0, 0.5^2))
     rng = np.random.default_rng(cfg.seed)
     default = env.default_q.double().numpy()
-    substeps, vel = env.cfg.sim.substeps, int(mujoco.mjtStage.mjSTAGE_VEL)
+    scale = env.cfg.control.action_scale * ACTION_STD
+    targets = default + scale * rng.standard_normal((cfg.block_steps, cfg.num_worlds,
+                                                     len(default)))
+    floor = BenchConfig(num_worlds=cfg.num_worlds, nthread=env.cfg.sim.nthread,
+                        substeps=env.cfg.sim.substeps)
+    raw = RawBatchLoop(env.model, floor, spawn, targets)
+    for name, values in env.sim.per_world_fields.items():
+        raw.batch.expand(name)[:] = values.numpy()
+    raw.batch.set_const()
 
     def raw_block(steps: int) -> float:
-        raw.reset(stage=int(mujoco.mjtStage.mjSTAGE_NONE))
-        qpos[:], qvel[:] = env.sim.qpos.numpy(), 0.0  # the env's own worlds and spawn points
-        raw.forward()
-        # the env's random actions as PD targets: default + action_scale * N(0, 0.5^2)
-        scale = env.cfg.control.action_scale * ACTION_STD
-        targets = default + scale * rng.standard_normal((steps, cfg.num_worlds, len(default)))
+        raw.reset()
         start = time.perf_counter()
         for k in range(steps):
-            ctrl[:] = targets[k]
-            raw.step(nstep=substeps, stage=vel)
+            raw.control_step(k % cfg.block_steps)
         return time.perf_counter() - start
 
     def task_block(steps: int) -> float:
@@ -99,7 +97,7 @@ def run_task_bench(cfg: TaskBenchConfig | None = None) -> dict:
         "ratio": task_rate / raw_rate,
         "task": cfg.task,
         "num_worlds": cfg.num_worlds,
-        "substeps": substeps,
+        "substeps": env.cfg.sim.substeps,
         "physics_fraction": timed.seconds / task_t,
         "task_fraction": 1.0 - timed.seconds / task_t,
         "unstable_worlds": env.unstable_total,
