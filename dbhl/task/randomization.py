@@ -459,20 +459,18 @@ class Randomizer:
         if cfg.load_mass.enabled and lo + cfg.load_mass.mass_kg[0] <= 0.0:
             raise DbhlError(f"load_mass.mass_kg={cfg.load_mass.mass_kg} can make "
                             f"{cfg.load_mass.body} massless; allowed: low > {-lo:.3f} kg")
-        if decimation is not None and cfg.action_delay.enabled:
-            longest = int(delay_substeps(torch.tensor(cfg.action_delay.delay_ms[1] / 1e3),
-                                         self.dt))
-            if longest > decimation:
-                raise DbhlError(f"action_delay.delay_ms={cfg.action_delay.delay_ms} reaches "
-                                f"{longest} substeps; allowed: at most decimation={decimation}")
-        if cfg.action_delay.enabled:
-            longest = int(delay_substeps(torch.tensor(cfg.action_delay.delay_ms[1] / 1e3),
-                                         self.dt))
-            room = int(self.backend.model.actuator_history[:, 0].min()) - 2
-            if longest > room:
-                raise DbhlError(f"action_delay.delay_ms={cfg.action_delay.delay_ms} needs "
-                                f"{longest} substeps of actuator history; allowed: at most "
-                                f"{room} (RobotModelConfig.delay_samples - 2)")
+        if not cfg.action_delay.enabled:
+            return
+        delay_ms = cfg.action_delay.delay_ms
+        longest = int(delay_substeps(torch.tensor(delay_ms[1] / 1e3), self.dt))
+        if decimation is not None and longest > decimation:
+            raise DbhlError(f"action_delay.delay_ms={delay_ms} reaches {longest} substeps; "
+                            f"allowed: at most decimation={decimation}")
+        room = int(self.backend.model.actuator_history[:, 0].min()) - 2
+        if longest > room:
+            raise DbhlError(f"action_delay.delay_ms={delay_ms} needs {longest} substeps of "
+                            f"actuator history; allowed: at most {room} "
+                            "(RobotModelConfig.delay_samples - 2)")
 
     # ---- per-episode sampling ----
     def reset(self, ids: torch.Tensor | None = None) -> None:
