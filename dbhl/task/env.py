@@ -18,7 +18,7 @@ from dbhl.errors import DbhlError
 from dbhl.robot.build import TOUCH_SENSORS, default_joint_angles
 from dbhl.robot.config import RobotModelConfig
 from dbhl.robot.figures import load_figures
-from dbhl.scene import build_scene, standing_base_height
+from dbhl.scene import build_scene, home_qpos
 from dbhl.sim import make_backend
 from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
@@ -114,7 +114,7 @@ class DbhlEnv(VecEnv):
         if not cfg.curriculum.enabled and rows > 1:  # evaluation on a grid: every level
             self.env_levels = torch.randint(0, rows, (n,), generator=self.gen, device=device)
         self.env_origins = self.origins[self.env_levels, self.env_cols]
-        self.base_height0 = standing_base_height(cfg.robot)
+        self.home_qpos = torch.as_tensor(home_qpos(self.model, cfg.robot), **f32)
 
         # ---- rewards ----
         self.reward_names = [k for k, w in cfg.rewards.weights.items() if w != 0.0]
@@ -256,13 +256,10 @@ class DbhlEnv(VecEnv):
         self.env_origins[ids] = self.origins[self.env_levels[ids], self.env_cols[ids]]
         n = len(ids)
         f32 = {"device": self.device, "dtype": self.dtype}
-        qpos = torch.zeros(n, self.model.nq, **f32)
-        qpos[:, :3] = self.env_origins[ids]
-        qpos[:, 2] += self.base_height0
-        qpos[:, 3] = 1.0
+        qpos = self.home_qpos.repeat(n, 1)  # standing at the origin, facing +x
+        qpos[:, :3] += self.env_origins[ids]
         noise = self.cfg.reset.joint_noise
-        qpos[:, 7:] = self.default_q + noise * (2 * torch.rand(n, 27, generator=self.gen, **f32)
-                                                - 1)
+        qpos[:, 7:] += noise * (2 * torch.rand(n, 27, generator=self.gen, **f32) - 1)
         qvel = torch.zeros(n, self.model.nv, **f32)
         ctrl = self.default_q.repeat(n, 1)
         self.randomizer.reset(ids.to(self.randomizer.device))
