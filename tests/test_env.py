@@ -32,7 +32,7 @@ def test_vecenv_contract(env):
     terms = extras["reward_terms"]
     assert terms.shape == (N, len(extras["reward_names"])) == (N, 20)
     torch.testing.assert_close(terms.sum(dim=1), rew)
-    assert set(extras["zmp"]) == {"distance", "point", "p_csp"}
+    assert set(extras["zmp"]) == {"distance", "point", "p_csp", "valid"}
     assert env.num_actions == 21 and env.max_episode_length == 1000
 
 

@@ -170,7 +170,8 @@ class DbhlEnv(VecEnv):
             "time_outs": time_out.to(self.dtype),
             "reward_terms": weighted,
             "reward_names": self.reward_names,
-            "zmp": {"distance": ctx.zmp_distance, "point": self._zmp.zmp, "p_csp": self._zmp.p_csp},
+            "zmp": {"distance": ctx.zmp_distance, "point": self._zmp.zmp, "p_csp": self._zmp.p_csp,
+                    "valid": self._zmp.valid},
             "log": {},
         }
         reset_ids = dones.nonzero(as_tuple=False).flatten()

@@ -33,21 +33,15 @@ def zmp_markers(env, world: int = 0) -> Markers:
     """Markers of `world` after `env.step`: p_csp and the ZMP from `env.extras["zmp"]`, the ZML
     from the ground wrench of `env.state` (drawn only where the ZMP is defined)."""
     p_csp = _np(env.extras["zmp"]["p_csp"][world])
-    force, torque = zmp_lib.ground_wrench(env.state.foot_contacts[world:world + 1])
-    if not _supported(force, torque):
+    if not bool(env.extras["zmp"]["valid"][world]):
         return Markers(p_csp=p_csp)
+    force, torque = zmp_lib.ground_wrench(env.state.foot_contacts[world:world + 1])
     xy = torch.as_tensor(p_csp[None, :2], dtype=force.dtype, device=force.device)
     ground = env.queries.height(xy.to(env.device, env.dtype)).to(force.dtype)
     low = zmp_lib.zmp_from_wrench(ground, force, torque)[0]
     high = zmp_lib.zmp_from_wrench(ground + ZML_HEIGHT, force, torque)[0]
     return Markers(p_csp=p_csp, zmp=_np(env.extras["zmp"]["point"][world]),
                    zml=(_np(low), _np(high)))
-
-
-def _supported(force: torch.Tensor, torque: torch.Tensor) -> bool:
-    """zmp.zmp_distance's `valid`: enough vertical ground force and a finite wrench."""
-    finite = bool(torch.isfinite(force).all() and torch.isfinite(torque).all())
-    return finite and float(force[0, 2]) >= zmp_lib.MIN_NORMAL_FORCE
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
