@@ -85,10 +85,15 @@ def _parse(value: Any, current: Any, path: str) -> Any:
             return float(text)
         if isinstance(current, tuple):
             parsed = ast.literal_eval(text if text.startswith("(") else f"({text},)")
-            return tuple(type(c)(v) for c, v in zip(current, parsed, strict=True)) if current \
-                else tuple(parsed)
-        if current is None:
-            return None if text.lower() == "none" else ast.literal_eval(text)
+            # a tuple may change length (layer widths); entries take the current entries' type
+            return tuple(type(current[0])(v) for v in parsed) if current else tuple(parsed)
+        if current is None:  # an optional field: a literal, else the text itself (a name)
+            if text.lower() == "none":
+                return None
+            try:
+                return ast.literal_eval(text)
+            except (ValueError, SyntaxError):
+                return text
     except (ValueError, SyntaxError, TypeError):
         pass
     else:

@@ -30,7 +30,7 @@ def test_vecenv_contract(env):
     obs, rew, dones, extras = env.step(torch.zeros(N, env.num_actions))
     assert rew.shape == (N,) and dones.shape == (N,) and extras["time_outs"].shape == (N,)
     terms = extras["reward_terms"]
-    assert terms.shape == (N, len(extras["reward_names"])) == (N, 20)
+    assert terms.shape == (N, len(extras["reward_names"])) == (N, 21)
     torch.testing.assert_close(terms.sum(dim=1), rew)
     assert set(extras["zmp"]) == {"distance", "point", "p_csp", "valid"}
     assert env.num_actions == 21 and env.max_episode_length == 1000
@@ -40,7 +40,7 @@ def test_every_default_reward_term_has_a_weight_and_a_function():
     assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
     assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
     assert all(w != 0 for w in DEFAULT_WEIGHTS.values())
-    assert len(DEFAULT_WEIGHTS) == 20  # paper Table III: 3 task + 8 gait + 9 regularization
+    assert len(DEFAULT_WEIGHTS) == 21  # paper Table III: 3 task + 8 gait + 9 regularization; + alive
 
 
 def test_reward_terms_carry_signal_in_a_random_rollout(env):
@@ -68,7 +68,7 @@ def test_unstable_worlds_are_reset_and_counted(env):
     env.sim.qvel[2, 0] = float("nan")
     obs, rew, dones, extras = env.step(torch.zeros(N, env.num_actions))
     assert dones[2] == 1 and extras["time_outs"][2] == 0
-    assert env.unstable_total >= 1 and extras["log"]["/sim/unstable_total"] >= 1
+    assert env.unstable_total >= 1 and extras["log"]["Sim/unstable_total"] >= 1
     assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
 
 

@@ -36,7 +36,7 @@ def test_one_ppo_update_on_the_dbhl_task_with_the_vector_critic(augmentation):
     env = DbhlEnv(make_task_config("dbhl", num_envs=4, track="flat_0.35"))
     cfg = _small(data_augmentation=augmentation)
     alg = VectorPPO.construct_algorithm(env.get_observations(), env, cfg.to_rsl_rl(), "cpu")
-    assert alg.critic.mlp[-1].out_features == len(env.reward_names) == 20
+    assert alg.critic.mlp[-1].out_features == len(env.reward_names) == 21
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(cfg.num_steps_per_env):
@@ -44,7 +44,7 @@ def test_one_ppo_update_on_the_dbhl_task_with_the_vector_critic(augmentation):
             obs, rewards, dones, extras = env.step(actions)
             alg.process_env_step(obs, rewards, dones, extras)
         alg.compute_returns(obs)
-    assert alg.storage.returns.shape == (4, 4, 20)
+    assert alg.storage.returns.shape == (4, 4, 21)
     losses = alg.update()
     assert {"value", "surrogate", "entropy", "symmetry", "symmetry_policy",
             "symmetry_value"} <= set(losses)

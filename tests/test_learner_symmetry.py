@@ -73,7 +73,7 @@ def _loss(env: DbhlEnv, symmetric: bool, augmentation: bool = False):
     if augmentation:
         batch.old_actions_log_prob = torch.zeros(B, 1)
         batch.values = torch.zeros(B, len(env.reward_names))
-        batch.advantages, batch.returns = torch.zeros(B, 1), torch.zeros(B, 20)
+        batch.advantages, batch.returns = torch.zeros(B, 1), torch.zeros(B, 21)
         sym.augment_batch(batch, B)
     loss = sym.compute_loss(actor, batch, B)
     return loss, sym.stats(), actor, critic
@@ -82,7 +82,7 @@ def _loss(env: DbhlEnv, symmetric: bool, augmentation: bool = False):
 @pytest.mark.parametrize("augmentation", [False, True])
 def test_symmetry_loss_is_zero_for_an_equivariant_policy_and_invariant_critic(env, augmentation):
     loss, stats, _, critic = _loss(env, symmetric=True, augmentation=augmentation)
-    assert critic(_batch(env).observations).shape == (B, 20)  # a head per reward term
+    assert critic(_batch(env).observations).shape == (B, 21)  # a head per reward term
     assert float(loss.detach()) < 1e-10
     assert stats["symmetry_policy"] < 1e-10 and stats["symmetry_value"] < 1e-10
 

@@ -67,6 +67,18 @@ def bench(args: argparse.Namespace) -> int:
 
     if args.worlds < 1:
         raise DbhlError(f"--worlds {args.worlds} is out of range; allowed: an integer >= 1")
+    if args.train:
+        from dbhl.bench.train import TrainBenchConfig, format_train_table, run_train_bench
+        from dbhl.task.registry import make_task_config
+
+        make_task_config(args.task or "dbhl")
+        if args.iterations < 1:
+            raise DbhlError(f"--iterations {args.iterations} is out of range; allowed: >= 1")
+        result = run_train_bench(TrainBenchConfig(task=args.task or "dbhl",
+                                                  num_worlds=args.worlds,
+                                                  iterations=args.iterations))
+        print(json.dumps(result) if args.json else format_train_table(result))
+        return 0
     if args.task:
         from dbhl.bench.task import TaskBenchConfig, format_task_table, run_task_bench
         from dbhl.task.registry import make_task_config
@@ -85,43 +97,6 @@ def bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def demo(args: argparse.Namespace) -> int:
-    """Until training exists: the robot model, terrain previews and the physics benchmark."""
-    from dbhl.bench.physics import BenchConfig, format_table, run_physics_bench
-    from dbhl.scene import build_scene_spec
-    from dbhl.terrain import GridConfig, draw_preview, make_grid, make_track
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    _write_mjcf(build_scene_spec(), str(out / "h1_2.xml"))
-    track = make_track("realworld")
-    _write_mjcf(build_scene_spec(track), str(out / "realworld.xml"))
-    draw_preview(track, str(out / "realworld.png"), title="realworld")
-    draw_preview(make_grid(GridConfig()), str(out / "grid.png"), title="curriculum grid")
-    print(f"model and terrains written to {out}/; running the physics benchmark ...", flush=True)
-    result = run_physics_bench(BenchConfig(num_worlds=args.worlds))
-    table = format_table(result)
-    (out / "bench.md").write_text(table + "\n")
-    (out / "bench.json").write_text(json.dumps(result, indent=1) + "\n")
-    report = [
-        "# dbhl demo",
-        "",
-        "- `h1_2.xml`: the H1-2 on a flat floor, keyframe `home` "
-        "(`python -m mujoco.viewer --mjcf h1_2.xml`)",
-        "- `realworld.xml`, `realworld.png`: the robot at the start of the real-world track",
-        "- `grid.png`: the 20-level narrow-terrain curriculum",
-        "",
-        "## Physics benchmark",
-        "",
-        table,
-        "",
-    ]
-    (out / "README.md").write_text("\n".join(report))
-    print(table)
-    print(f"\ndemo report: {out / 'README.md'}")
-    return 0
-
-
 def play(args: argparse.Namespace) -> int:
     """Step a task with a policy; show world 0 in the viewer or record an mp4."""
     from dbhl.viz.gl import choose_gl_backend, import_mujoco
@@ -132,6 +107,6 @@ def play(args: argparse.Namespace) -> int:
 
     cfg = PlayConfig(task=args.task, policy=args.policy, video=args.video, track=args.track,
                      seconds=args.seconds, worlds=args.worlds, seed=args.seed,
-                     width=args.width, height=args.height)
+                     width=args.width, height=args.height, speed=args.speed)
     print(summary(run_play(cfg)))
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dbhl.cli import commands
+from dbhl.cli import commands, demo, evaluate, experiment, train
 from dbhl.errors import DbhlError
 
 
@@ -35,12 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--threads", type=int, default=0, help="0: all cores")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--task", help="bench the full task NAME instead of the bare physics")
+    b.add_argument("--train", action="store_true",
+                   help="bench PPO training end to end (default CPU learner) on --task "
+                   "(default dbhl)")
+    b.add_argument("--iterations", type=int, default=3, help="--train: timed iterations")
     b.set_defaults(func=commands.bench)
 
-    d = sub.add_parser("demo", help="the embedded default job: model, terrain preview, bench")
-    d.add_argument("--out", default="out/demo")
-    d.add_argument("--worlds", type=int, default=256)
-    d.set_defaults(func=commands.demo)
+    demo.add_parser(sub)
 
     pl = sub.add_parser(
         "play", help="step a task with a policy: MuJoCo's viewer, or an mp4 with --video",
@@ -51,7 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
         "training gains cannot hold a stand): that is expected.")
     pl.add_argument("--task", default="dbhl", help="a registered task (default dbhl)")
     pl.add_argument("--policy", default="zero",
-                    help="zero (default-pose targets) or random (Gaussian actions, std 0.5)")
+                    help="zero (default-pose targets), random (Gaussian actions, std 0.5), or an "
+                    "exported policy (a directory with policy.onnx + policy.json): its task is "
+                    "played at a fixed heading command (--speed, default 0.5 m/s)")
+    pl.add_argument("--speed", type=float, default=None,
+                    help="fixed heading command in m/s (default: the task's random commands; "
+                    "0.5 for an exported policy)")
     pl.add_argument("--video", help="record offscreen to this .mp4 instead of the viewer")
     pl.add_argument("--track", help="a named track (dbhl terrain --list); default: the grid")
     pl.add_argument("--seconds", type=float, default=10.0, help="simulated time (default 10)")
@@ -60,11 +66,19 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--width", type=int, default=640, help="video width (px)")
     pl.add_argument("--height", type=int, default=480, help="video height (px)")
     pl.set_defaults(func=commands.play)
+
+    train.add_parsers(sub)
+    evaluate.add_parser(sub)
+    experiment.add_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra and not getattr(args, "accepts_overrides", False):
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.overrides = extra
     try:
         return int(args.func(args) or 0)
     except DbhlError as err:

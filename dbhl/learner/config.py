@@ -37,7 +37,9 @@ class ActorConfig:
     hidden_dims: tuple[int, ...] = (512, 256, 128)
     activation: str = "elu"
     obs_normalization: bool = True
-    init_std: float = 1.0  # initial action noise std (legged_gym's init_noise_std)
+    # initial action noise std: Unitree RL Gym's 0.8 for the H1-2 at action scale 0.25
+    # (legged_gym's 1.0 makes the action-rate penalties of the first iterations 1.6x larger)
+    init_std: float = 0.8
     std_type: str = "scalar"  # "scalar": std is the parameter; "log": log-std is
 
     def __post_init__(self) -> None:
@@ -180,13 +182,16 @@ def gpu_learner_config() -> LearnerConfig:
 
 
 def cpu_learner_config() -> LearnerConfig:
-    """A smaller network for a few hundred worlds on a 2-core CPU, where the 512-256-128 update
-    costs more than the physics. A first choice, not yet measured (issue 4 asks to measure the
-    learning per env step of both and pick); every field stays overridable."""
+    """For a few hundred worlds on a 2-core CPU: 256-128-64 networks, 2 epochs of 2
+    mini-batches. The GPU defaults' update (512-256-128, 5 x 4) costs ~4.7x more per iteration
+    than this one and ~1.4x the physics; measured side by side on the dbhl task (512 worlds,
+    one thread each, docs/learner.md) this one learned at least as much per env step over the
+    first 135k steps. Every field stays overridable."""
     small = (256, 128, 64)
     cfg = LearnerConfig()
     return replace(cfg, actor=replace(cfg.actor, hidden_dims=small),
-                   critic=replace(cfg.critic, hidden_dims=small))
+                   critic=replace(cfg.critic, hidden_dims=small),
+                   algorithm=replace(cfg.algorithm, num_learning_epochs=2, num_mini_batches=2))
 
 
 LEARNER_PRESETS = {"gpu": gpu_learner_config, "cpu": cpu_learner_config}

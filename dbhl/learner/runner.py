@@ -1,46 +1,221 @@
-"""rsl-rl-lib's OnPolicyRunner with the reward-vector critic's values logged beside the returns.
+"""rsl-rl-lib's OnPolicyRunner with what a long CPU or GPU run needs.
 
 `OnPolicyRunner` builds the algorithm through `cfg["algorithm"]["class_name"]` (VectorPPO) and its
-`construct_algorithm`, so the stock runner already trains with the vector critic; this subclass
-only adds `Value/total`, `Return/total` and, per head, `Value/<term>` and `Return/<term>` to the
-log writer each iteration (the stock logger only knows scalar losses and episode extras).
+`construct_algorithm`, so the stock runner already trains with the vector critic. This subclass
+adds:
+
+- `Value/total`, `Return/total` and per head `Value/<term>`, `Return/<term>` in the log;
+- checkpoints written atomically and read with `weights_only=True` (`dbhl.learner.checkpoint`),
+  carrying the env's curriculum state and the logger's step/time counters, so a resumed run
+  continues its curves where the killed one stopped;
+- a `learn` loop that runs to a total iteration count (a resumed run finishes the same run),
+  stops early at a wall-clock budget, saves on Ctrl-C, and shows a progress bar (iteration,
+  env steps/s, mean reward, mean terrain level, ETA) instead of rsl-rl's per-iteration text.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
+import torch
 from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils import check_nan
 from rsl_rl.utils.logger import Logger
 
+from dbhl.learner.checkpoint import (
+    checkpoint_name,
+    load_checkpoint,
+    prune_checkpoints,
+    save_checkpoint,
+)
 from dbhl.learner.ppo import VectorPPO
 
 
 class VectorLogger(Logger):
-    """rsl-rl's Logger that also writes `alg.rollout_stats` at every `log()`."""
+    """rsl-rl's Logger that also writes `alg.rollout_stats` and keeps its console text quiet."""
 
-    def __init__(self, *args: Any, alg: VectorPPO, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, alg: VectorPPO, verbose: bool = False, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.alg = alg
+        self.verbose = verbose
 
     def log(self, it: int, *args: Any, **kwargs: Any) -> None:
-        super().log(it, *args, **kwargs)
+        if self.verbose:
+            super().log(it, *args, **kwargs)
+        else:  # the progress bar replaces rsl-rl's per-iteration block
+            with contextlib.redirect_stdout(io.StringIO()):
+                super().log(it, *args, **kwargs)
         stats = getattr(self.alg, "rollout_stats", None)
         if self.writer is not None and stats:
             for key, value in stats.items():
                 self.writer.add_scalar(key, value, it)
 
+    @property
+    def mean_reward(self) -> float:
+        return statistics.mean(self.rewbuffer) if self.rewbuffer else float("nan")
+
+    @property
+    def mean_episode_length(self) -> float:
+        return statistics.mean(self.lenbuffer) if self.lenbuffer else float("nan")
+
 
 class VectorOnPolicyRunner(OnPolicyRunner):
-    """OnPolicyRunner + `VectorLogger`; `train_cfg` is `LearnerConfig.to_rsl_rl()`."""
+    """OnPolicyRunner + per-head values in the log, atomic/safe checkpoints, resumable `learn`."""
 
     alg: VectorPPO
+    logger: VectorLogger
 
     def __init__(self, env: VecEnv, train_cfg: dict, log_dir: str | None = None,
-                 device: str = "cpu") -> None:
+                 device: str = "cpu", *, keep_checkpoints: int = 3, verbose: bool = False
+                 ) -> None:
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
+        self.keep_checkpoints = keep_checkpoints
         self.logger = VectorLogger(
-            log_dir=log_dir, cfg=self.cfg, env_cfg=self.env.cfg, num_envs=self.env.num_envs,
-            is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
-            gpu_global_rank=self.gpu_global_rank, device=self.device, alg=self.alg)
+            log_dir=log_dir, cfg=self.cfg, env_cfg=getattr(self.env, "cfg", None),
+            num_envs=self.env.num_envs, is_distributed=self.is_distributed,
+            gpu_world_size=self.gpu_world_size, gpu_global_rank=self.gpu_global_rank,
+            device=self.device, alg=self.alg, verbose=verbose)
+        self.logger.git_status_repos = []  # no git diffs copied into the run directory
+        self.completed_iterations = 0  # iterations done so far (a resumed run starts here)
+        self.last_checkpoint: Path | None = None
+
+    # ------------------------------------------------------------------ training loop
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False, *,
+              total_iterations: int | None = None, max_seconds: float | None = None,
+              progress: bool = False, on_iteration: Callable[[int], None] | None = None) -> int:
+        """Train until `total_iterations` are done (default: `num_learning_iterations` more),
+        or `max_seconds` of wall time have passed. Returns the iterations completed in total.
+        A checkpoint is written every `save_interval` iterations and at the end."""
+        start_it = self.completed_iterations
+        total_it = total_iterations if total_iterations is not None else \
+            start_it + num_learning_iterations
+        if init_at_random_ep_len:
+            self.env.episode_length_buf = torch.randint_like(
+                self.env.episode_length_buf, high=int(self.env.max_episode_length))
+        obs = self.env.get_observations().to(self.device)
+        self.alg.train_mode()
+        if self.is_distributed:
+            self.alg.broadcast_parameters()
+        self.logger.init_logging_writer()
+        if self.logger.log_dir is not None:  # rsl-rl makes it for git diffs; we store none
+            with contextlib.suppress(OSError):
+                (Path(self.logger.log_dir) / "git").rmdir()
+        bar = _progress_bar(start_it, total_it) if progress else None
+        began = time.monotonic()
+        it = start_it
+        try:
+            while it < total_it:
+                obs = self._iteration(it, start_it, total_it, obs)
+                it += 1
+                self.completed_iterations = it
+                if self.logger.writer is not None and it % self.cfg["save_interval"] == 0:
+                    self.save_run()
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(self.progress_text(), refresh=False)
+                if on_iteration is not None:
+                    on_iteration(it)
+                if max_seconds is not None and time.monotonic() - began >= max_seconds:
+                    break
+        except KeyboardInterrupt:
+            print(f"\ninterrupted at iteration {it}; saving a checkpoint")
+        finally:
+            if bar is not None:
+                bar.close()
+            if self.logger.writer is not None and it > start_it:
+                self.save_run()
+            if self.logger.writer is not None:
+                self.logger.writer.flush()
+        return self.completed_iterations
+
+    def _iteration(self, it: int, start_it: int, total_it: int, obs: Any) -> Any:
+        """One rsl-rl iteration: rollout, returns, update, log (OnPolicyRunner.learn's body)."""
+        start = time.time()
+        with torch.inference_mode():
+            for _ in range(self.cfg["num_steps_per_env"]):
+                actions = self.alg.act(obs)
+                obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                if self.cfg.get("check_for_nan", True):
+                    check_nan(obs, rewards, dones)
+                obs, rewards, dones = (obs.to(self.device), rewards.to(self.device),
+                                       dones.to(self.device))
+                self.alg.process_env_step(obs, rewards, dones, extras)
+                self.logger.process_env_step(rewards, dones, extras, None)
+            collect_time = time.time() - start
+            start = time.time()
+            self.alg.compute_returns(obs)
+        loss_dict = self.alg.update()
+        learn_time = time.time() - start
+        self.current_learning_iteration = it
+        self.last_times = (collect_time, learn_time)
+        self.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
+                        learn_time=learn_time, loss_dict=loss_dict,
+                        learning_rate=self.alg.learning_rate,
+                        action_std=self.alg.get_policy().output_std, rnd_weight=None)
+        return obs
+
+    def progress_text(self) -> str:
+        collect, learn = getattr(self, "last_times", (0.0, 0.0))
+        fps = self.cfg["num_steps_per_env"] * self.env.num_envs / max(collect + learn, 1e-9)
+        level = getattr(self.env, "mean_terrain_level", float("nan"))
+        return (f"{fps:,.0f} steps/s  reward {self.logger.mean_reward:.2f}  "
+                f"ep.len {self.logger.mean_episode_length:.0f}  level {level:.2f}")
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_run(self) -> Path:
+        """`model_<iterations done>.pt` in the log directory, older ones pruned."""
+        assert self.logger.log_dir is not None
+        path = Path(self.logger.log_dir) / checkpoint_name(self.completed_iterations)
+        self.save(str(path))
+        prune_checkpoints(self.logger.log_dir, self.keep_checkpoints)
+        self.last_checkpoint = path
+        return path
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        state = self.alg.save()
+        state["iter"] = self.completed_iterations
+        state["infos"] = {**self._run_state(), **(infos or {})}
+        save_checkpoint(state, path)
+        self.logger.save_model(path, self.completed_iterations)
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
+             map_location: str | None = None) -> dict:
+        state = load_checkpoint(path, map_location=map_location or self.device)
+        if self.alg.load(state, load_cfg, strict):
+            self.completed_iterations = int(state["iter"])
+            self.current_learning_iteration = self.completed_iterations
+            self._restore_run_state(state.get("infos") or {})
+        return state.get("infos") or {}
+
+    def _run_state(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"tot_timesteps": int(self.logger.tot_timesteps),
+                                 "tot_time": float(self.logger.tot_time)}
+        levels = getattr(self.env, "env_levels", None)
+        if isinstance(levels, torch.Tensor):
+            state["env_levels"] = levels.detach().cpu().clone()
+        return state
+
+    def _restore_run_state(self, infos: dict[str, Any]) -> None:
+        self.logger.tot_timesteps = int(infos.get("tot_timesteps", 0))
+        self.logger.tot_time = float(infos.get("tot_time", 0.0))
+        levels = infos.get("env_levels")
+        restore = getattr(self.env, "restore_levels", None)
+        if isinstance(levels, torch.Tensor) and restore is not None:
+            restore(levels)
+
+
+def _progress_bar(start: int, total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=start, unit="it", dynamic_ncols=True,
+                disable=os.environ.get("DBHL_NO_PROGRESS") == "1",
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}] "
+                           "{postfix}")

@@ -2,12 +2,14 @@
 
     L_symm = E ||V(G(s)) − V(s)||² + E ||π(G(o)) − G(π(o))||²
 
-rsl-rl's extension gives the policy term (the actor's mean action on the mirrored observations
-against the mirrored mean action on the originals, the latter detached) as a per-component MSE,
-plus the optional mirrored-sample augmentation. `MirrorSymmetry` rescales that term to the squared
-norm of Eq. 12 and adds the value term the same way round: V(G(s)) is pulled toward V(s), which
-is detached (V(s) is what the TD targets train). With a reward-vector critic the value term sums
-over every head: each reward term is invariant under G, so each V^i is.
+rsl-rl's extension gives the optional mirrored-sample augmentation and a policy term (a
+per-component MSE). `MirrorSymmetry` computes Eq. 12 itself: the policy term as a squared norm,
+the actor's mean on G(o) pulled toward G of its (detached) mean on o, and the value term the same
+way round: V(G(s)) pulled toward the detached V(s) (what the TD targets train). The detached
+halves are evaluated under no_grad, so only the mirrored pass builds a graph: rsl-rl's version
+backpropagates through a [o; G(o)] batch and cost this project's CPU update 2.8x without
+symmetry; this one ~1.5x. With a reward-vector critic the value term sums over every head: each
+reward term is invariant under G, so each V^i is.
 """
 
 from __future__ import annotations
@@ -76,30 +78,38 @@ class MirrorSymmetry(Symmetry):
         n = max(self._count, 1)
         return {f"symmetry_{k}": float(v) / n for k, v in self._sums.items()}
 
-    def policy_loss(self, actor: MLPModel, batch: RolloutStorage.Batch,
-                    original_batch_size: int) -> torch.Tensor:
-        """E ||π(G(o)) − G(π(o))||²; leaves `batch.observations` as [o; G(o)]."""
-        mse = super().compute_loss(actor, batch, original_batch_size)
-        return mse * batch.actions.shape[-1]  # per-component mean -> squared norm
+    def mirrored_observations(self, batch: RolloutStorage.Batch, n: int) -> Any:
+        """G(o) of the batch's first n (original) samples: the augmented half when the batch
+        was augmented, else mirrored here."""
+        obs = batch.observations
+        if obs.batch_size[0] > n:  # augment_batch appended [G(o)] already
+            return obs[n:2 * n]
+        return self.data_augmentation_func(env=self.env, obs=obs[:n], actions=None)[0][n:]
 
-    def value_loss(self, batch: RolloutStorage.Batch, original_batch_size: int) -> torch.Tensor:
-        """E Σ_i (V^i(G(s)) − V^i(s))², V(s) detached; `batch.observations` must be [s; G(s)]."""
-        n = original_batch_size
-        values = self.critic(batch.observations)
-        original = values[:n].detach()
-        mirrored = values[n:].reshape(-1, *original.shape)
-        return (mirrored - original).square().sum(-1).mean()
+    def policy_loss(self, actor: MLPModel, obs: Any, mirrored: Any) -> torch.Tensor:
+        """E ||π(G(o)) − G(π(o))||² with π(o) detached: only the mirrored pass builds a graph."""
+        with torch.no_grad():
+            target = self.data_augmentation_func(env=self.env, obs=None, actions=actor(obs))[1]
+            target = target[target.shape[0] // 2:]
+        return (actor(mirrored) - target).square().sum(-1).mean()
+
+    def value_loss(self, obs: Any, mirrored: Any) -> torch.Tensor:
+        """E Σ_i (V^i(G(s)) − V^i(s))², V(s) detached (the TD targets train it)."""
+        with torch.no_grad():
+            original = self.critic(obs)
+        return (self.critic(mirrored) - original).square().sum(-1).mean()
 
     def compute_loss(self, actor: MLPModel, batch: RolloutStorage.Batch,
                      original_batch_size: int) -> torch.Tensor:
-        policy = self.policy_loss(actor, batch, original_batch_size)
+        n = original_batch_size
+        obs = batch.observations[:n]
+        mirrored = self.mirrored_observations(batch, n)
+        policy = self.policy_loss(actor, obs, mirrored)
         loss = policy
         if self.value_term:
-            value = self.value_loss(batch, original_batch_size)
-            if not self.use_mirror_loss:
-                value = value.detach()
+            value = self.value_loss(obs, mirrored)
             loss = loss + value
             self._sums["value"] += value.detach()
         self._sums["policy"] += policy.detach()
         self._count += 1
-        return loss
+        return loss if self.use_mirror_loss else loss.detach()

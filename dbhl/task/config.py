@@ -104,6 +104,8 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "joint_velocity": -1e-3,
     "joint_position_limit": -5.0,
     "collision": -1.0,
+    # survival (not in Table III; see rewards.alive)
+    "alive": 4.0,
 }
 
 

@@ -15,7 +15,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from dbhl.errors import DbhlError
-from dbhl.robot.build import TOUCH_SENSORS, default_joint_angles
+from dbhl.robot.build import TORSO, TOUCH_SENSORS, default_joint_angles
 from dbhl.robot.config import RobotModelConfig
 from dbhl.robot.figures import load_figures
 from dbhl.scene import build_scene, home_qpos
@@ -300,11 +300,11 @@ class DbhlEnv(VecEnv):
         log = self.extras["log"]
         seconds = self.cfg.terminations.episode_length_s
         for i, name in enumerate(self.reward_names):
-            log[f"/episode_reward/{name}"] = self.episode_sums[ids, i].mean() / seconds
-        log["/terrain/mean_level"] = self.env_levels.float().mean()
-        log["/episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
-        log["/sim/unstable_worlds"] = float(unstable)
-        log["/sim/unstable_total"] = float(self.unstable_total)
+            log[f"Episode_Reward/{name}"] = self.episode_sums[ids, i].mean() / seconds
+        log["Curriculum/terrain_level"] = self.env_levels.float().mean()
+        log["Episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
+        log["Sim/unstable_worlds"] = float(unstable)
+        log["Sim/unstable_total"] = float(self.unstable_total)
 
     def _refresh(self, ids: torch.Tensor) -> None:
         """Read the state after resetting worlds `ids`; only their terrain probe is recomputed
@@ -371,7 +371,34 @@ class DbhlEnv(VecEnv):
                          "heading_gain": c.commands.heading_gain,
                          "max_yaw_rate": c.commands.max_yaw_rate},
             "observations": self.observations.layouts(),
+            "imu": self._imu_frames(),
+            **({"clock": clock} if (clock := self._clock()) else {}),
         }
+
+    def _imu_frames(self) -> dict:
+        """Where the IMU is: the frames a deployment needs to turn the torso IMU's readings
+        into the pelvis-frame quantities the policy observes (dbhl.runtime.observer)."""
+        m = self.model
+        torso = m.body(TORSO)
+        joint = int(torso.jntadr[0])
+        return {"body": TORSO, "site": "imu", "site_in_torso": m.site("imu").quat.tolist(),
+                "torso_in_pelvis": torso.quat.tolist(), "waist_joint": m.joint(joint).name,
+                "waist_axis": m.jnt_axis[joint].tolist()}
+
+    def _clock(self) -> dict | None:
+        """A gait clock the observations read (URG's), else None."""
+        gait = getattr(self.observations, "gait", None)
+        if gait is None:
+            return None
+        return {"period": gait.period, "right_offset": gait.right_offset,
+                "time": "control steps since reset x control_dt"}
+
+    def restore_levels(self, levels: torch.Tensor) -> None:
+        """Set each world's curriculum level (a resumed run's); worlds move there on their
+        next reset. A run with another number of worlds keeps its own levels."""
+        if tuple(levels.shape) == tuple(self.env_levels.shape):
+            rows = self.terrain.num_rows
+            self.env_levels = levels.to(self.device, torch.long).clamp(0, rows - 1)
 
     @property
     def mean_terrain_level(self) -> float:

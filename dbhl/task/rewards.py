@@ -161,6 +161,14 @@ def collision(ctx: RewardContext) -> torch.Tensor:
     return torch.sum(ctx.state.touches > 0, dim=1).float()
 
 
+def alive(ctx: RewardContext) -> torch.Tensor:
+    """1 per step survived. Not in the paper's Table III: without it the summed reward of an
+    untrained policy is negative per step (the penalties of its noisy actions outweigh the
+    tracking terms), so ending the episode early is what PPO learns first; legged_gym hides
+    that by clipping the sum at 0, which a reward-vector critic cannot (docs/task.md)."""
+    return torch.ones_like(ctx.state.base_pos[:, 0])
+
+
 RewardFn = Callable[[RewardContext], torch.Tensor]
 # every term the env can compute, by name; baselines add theirs (dbhl.task.urg)
 REWARD_TERMS: dict[str, RewardFn] = {
@@ -169,7 +177,8 @@ REWARD_TERMS: dict[str, RewardFn] = {
         zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
         base_height, feet_edge_distance,
         angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
-        torque, joint_velocity, joint_position_limit, collision,
+        torque, joint_velocity, joint_position_limit, collision, alive,
     )
 }
-DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)  # paper Table III, in the learner's order
+# paper Table III (20 terms) + alive, in the learner's (value heads') order
+DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)

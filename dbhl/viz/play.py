@@ -9,16 +9,17 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
 import torch
 
 from dbhl.errors import DbhlError, check_choice, check_range
+from dbhl.runtime.contract import load_policy
 from dbhl.viz.gl import has_display
 from dbhl.viz.overlay import zmp_markers
-from dbhl.viz.policies import Policy, check_policy, make_policy
+from dbhl.viz.policies import OnnxActor, Policy, check_policy, is_policy_path, make_policy
 from dbhl.viz.sinks import VideoSink, ViewerSink
 from dbhl.viz.video import check_video_path, check_video_support
 
@@ -36,6 +37,7 @@ class PlayConfig:
     seed: int = 0
     width: int = 640
     height: int = 480
+    speed: float | None = None  # a fixed heading command (m/s); None: the task's random ones
 
 
 @dataclass
@@ -56,7 +58,10 @@ def validate(cfg: PlayConfig) -> None:
     from dbhl.task.registry import task_names
     from dbhl.terrain import track_names
 
-    check_policy(cfg.policy)
+    if is_policy_path(cfg.policy):
+        load_policy(cfg.policy)  # a missing or mismatched export fails here, in one line
+    else:
+        check_policy(cfg.policy)
     check_choice("task", cfg.task, task_names())
     if cfg.track is not None:
         check_choice("track", cfg.track, track_names())
@@ -89,6 +94,9 @@ def build_env(cfg: PlayConfig):
     from dbhl.task.registry import make_task_config
 
     task = make_task_config(cfg.task, num_envs=cfg.worlds, track=cfg.track, seed=cfg.seed)
+    if cfg.speed is not None:
+        task = replace(task, commands=replace(task.commands, vx=(cfg.speed, cfg.speed),
+                                              vy=(0.0, 0.0)))
     return DbhlEnv(task, training=False)
 
 
@@ -166,6 +174,10 @@ def run_play(cfg: PlayConfig, policy: Policy | None = None) -> PlayResult:
     """Build the env, step it `cfg.seconds` with the policy (by default cfg.policy), show or
     record world 0. Ctrl-C ends early and still reports (and closes the video)."""
     validate(cfg)
+    if policy is None and is_policy_path(cfg.policy):
+        onnx = OnnxActor(cfg.policy)
+        cfg = replace(cfg, task=onnx.task, speed=0.5 if cfg.speed is None else cfg.speed)
+        policy = onnx
     env = build_env(cfg)
     policy = policy or make_policy(cfg.policy, env.num_actions, seed=cfg.seed)
     model = copy.copy(env.model)  # drawing copy: its offscreen buffer may be resized

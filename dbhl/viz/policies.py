@@ -7,6 +7,7 @@ Observations are the env's TensorDict (group "policy" is the actor's (N, 279)); 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 from tensordict import TensorDict
@@ -41,6 +42,26 @@ def random_policy(num_actions: int, *, std: float = RANDOM_STD, seed: int = 0) -
         return std * torch.randn(_num_worlds(obs), num_actions, generator=gen)
 
     return act
+
+
+def is_policy_path(name: str) -> bool:
+    """An exported policy (a directory or policy.onnx / policy.json) rather than a built-in."""
+    return name not in BUILTIN_POLICIES and (Path(name).exists() or name.endswith(
+        (".onnx", ".json")) or "/" in name)
+
+
+class OnnxActor:
+    """An exported policy (policy.onnx + policy.json) on the task's `policy` observations; the
+    evaluator's observation builder gives the same observations (tests/test_runtime_observer)."""
+
+    def __init__(self, path: str) -> None:
+        from dbhl.runtime.policy import OnnxPolicy
+
+        self.policy = OnnxPolicy(path)
+        self.task = self.policy.contract["task"]
+
+    def __call__(self, obs: TensorDict) -> torch.Tensor:
+        return torch.as_tensor(self.policy.act(obs["policy"].cpu().numpy()))
 
 
 def check_policy(name: str) -> str:

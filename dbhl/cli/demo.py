@@ -1,0 +1,166 @@
+"""`dbhl demo` (what `make demo` runs): the shipped trained policy, evaluated sim-to-sim on the
+real-world track and the 0.35 m flat path, with a short report (table, plots, a video).
+
+Where no trained policy ships (or `--train-minutes` is given), a few minutes of training on
+this machine come first and their policy is used instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from dbhl.errors import DbhlError
+
+SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "dbhl-cpu"
+DEMO_TRACKS = ("realworld", "flat_0.35")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    d = sub.add_parser("demo", help="the main job: the shipped policy evaluated sim-to-sim, with "
+                       "a report (table, plots, video)")
+    d.add_argument("--out", default="out/demo")
+    d.add_argument("--policy", default=None,
+                   help="a policy directory (default: the shipped one, dbhl/assets/policies)")
+    d.add_argument("--episodes", type=int, default=100, help="per track (default 100)")
+    d.add_argument("--train-minutes", type=float, default=None,
+                   help="train this long first and use that policy (default: only when no "
+                   "policy ships)")
+    d.add_argument("--no-video", action="store_true")
+    d.add_argument("--worlds", type=int, default=256, help="physics benchmark worlds")
+    d.set_defaults(func=demo)
+
+
+def demo(args: argparse.Namespace) -> int:
+    from dbhl.eval.evaluate import evaluate, write_outputs
+    from dbhl.eval.settings import EvalConfig
+    from dbhl.runtime.contract import load_policy
+
+    began = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _scene_files(out)
+    policy, origin = _choose_policy(args, out)
+    load_policy(policy)
+    contract = json.loads((Path(policy) / "policy.json").read_text())
+    lines = ["# dbhl demo", "", f"Policy: `{policy}` ({origin}).", ""]
+    src = contract.get("source", {})
+    if src:
+        lines += [f"Trained: task `{contract.get('task')}`, {src.get('iteration', '?')} PPO "
+                  f"iterations, {src.get('env_steps', 0):,} env steps "
+                  f"(run `{src.get('run', '?')}`).", ""]
+    lines += ["## Sim-to-sim (native MuJoCo, dt 0.002 x 10, 25 s at a 0.3 m/s heading command)",
+              "", "| track | episodes | success (x >= 4 m) | MXD (m) | falls |", "|---|---:|---:|"
+              "---:|---:|"]
+    cfg = EvalConfig(episodes=args.episodes)
+    reports = {}
+    for track in DEMO_TRACKS:
+        print(f"evaluating {policy} on {track} ({args.episodes} episodes) ...", flush=True)
+        report = evaluate(policy, cfg, track=track)
+        write_outputs(report, out / "eval" / track)
+        (m,) = report["results"][track].values()
+        reports[track] = report
+        lines.append(f"| {track} | {m['episodes']} | {m['success_rate']:.2f} ± "
+                     f"{m['success_std']:.2f} | {m['mxd']:.2f} ± {m['mxd_std']:.2f} | "
+                     f"{m['falls']} |")
+    lines += ["", f"Per track: `eval/<track>/eval.json`, `table1.md`. Evaluation took "
+              f"{sum(r['seconds'] for r in reports.values()):.0f} s.", ""]
+    lines += _plots(reports, out)
+    if not args.no_video:
+        lines += _video(policy, out)
+    lines += _bench(out, args.worlds)
+    lines += ["## Scene files", "",
+              "- `h1_2.xml`: the H1-2 on a flat floor, keyframe `home` "
+              "(`python -m mujoco.viewer --mjcf h1_2.xml`)",
+              "- `realworld.xml`, `realworld.png`: the robot at the start of the real-world track",
+              "- `grid.png`: the 20-level narrow-terrain curriculum", ""]
+    lines.append(f"Demo wall time: {time.perf_counter() - began:.0f} s.")
+    (out / "README.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines[:20]))
+    print(f"\ndemo report: {out / 'README.md'}")
+    return 0
+
+
+def _scene_files(out: Path) -> None:
+    from dbhl.cli.commands import _write_mjcf
+    from dbhl.scene import build_scene_spec
+    from dbhl.terrain import GridConfig, draw_preview, make_grid, make_track
+
+    _write_mjcf(build_scene_spec(), str(out / "h1_2.xml"))
+    track = make_track("realworld")
+    _write_mjcf(build_scene_spec(track), str(out / "realworld.xml"))
+    draw_preview(track, str(out / "realworld.png"), title="realworld")
+    draw_preview(make_grid(GridConfig()), str(out / "grid.png"), title="curriculum grid")
+
+
+def _choose_policy(args: argparse.Namespace, out: Path) -> tuple[str, str]:
+    if args.policy is not None:
+        return args.policy, "given with --policy"
+    if args.train_minutes is None and (SHIPPED / "policy.onnx").is_file():
+        return str(SHIPPED), "shipped with dbhl; its training log is beside it"
+    minutes = args.train_minutes if args.train_minutes is not None else 4.0
+    if minutes <= 0:
+        raise DbhlError(f"--train-minutes {minutes}; allowed: > 0")
+    from dbhl.learner.run import TrainingRun, TrainSettings
+
+    run_dir = out / "train"
+    print(f"no shipped policy: training dbhl for {minutes:g} minutes into {run_dir} ...")
+    run = TrainingRun.resume(run_dir, max_minutes=minutes) if (run_dir / "run.json").is_file() \
+        else TrainingRun.start(TrainSettings(task="dbhl", max_minutes=minutes,
+                                             max_iterations=100_000), run_dir)
+    run.train(progress=True, export=True)
+    return str(run_dir), f"trained by this demo for {minutes:g} minutes"
+
+
+def _plots(reports: dict, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(reports), figsize=(4.5 * len(reports), 3), squeeze=False)
+    for ax, (track, report) in zip(axes[0], reports.items(), strict=True):
+        (m,) = report["results"][track].values()
+        ax.bar(["success", "MXD / 4 m"], [m["success_rate"], m["mxd"] / 4.0],
+               yerr=[m["success_std"], m["mxd_std"] / 4.0], capsize=4,
+               color=["tab:green", "tab:blue"])
+        ax.set_ylim(0, 1.2)
+        ax.set_title(track)
+        ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(out / "tracks.png", dpi=110)
+    plt.close(fig)
+    return ["![success and MXD per track](tracks.png)", ""]
+
+
+def _video(policy: str, out: Path) -> list[str]:
+    from dbhl.errors import DbhlError as Error
+    from dbhl.viz.gl import choose_gl_backend, import_mujoco
+
+    choose_gl_backend()
+    import_mujoco()
+    from dbhl.viz.play import PlayConfig, run_play
+
+    path = out / "realworld.mp4"
+    try:
+        res = run_play(PlayConfig(policy=policy, track="realworld", video=str(path),
+                                  seconds=12.0, speed=0.3))
+    except Error as err:  # no offscreen GL on this machine: the report says so
+        return [f"(no video: {err})", ""]
+    return [f"Video: [`realworld.mp4`](realworld.mp4) — world 0 on the real-world track at "
+            f"0.3 m/s in the training simulator, {res.seconds:.0f} s, walked "
+            f"{res.distance_x:+.2f} m, {res.falls} falls (ZMP overlay: p_csp green, ZMP red, "
+            "ZML yellow).", ""]
+
+
+def _bench(out: Path, worlds: int) -> list[str]:
+    from dbhl.bench.physics import BenchConfig, format_table, run_physics_bench
+
+    print("running the physics benchmark ...", flush=True)
+    result = run_physics_bench(BenchConfig(num_worlds=worlds, control_steps=100))
+    table = format_table(result)
+    (out / "bench.md").write_text(table + "\n")
+    (out / "bench.json").write_text(json.dumps(result, indent=1) + "\n")
+    return ["## Physics benchmark", "", table, ""]

@@ -1,0 +1,89 @@
+"""`dbhl eval`: sim-to-sim evaluation of an exported policy (policy.onnx + policy.json)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from dbhl.errors import DbhlError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser(
+        "eval", help="sim-to-sim evaluation of policy.onnx + policy.json (the paper's Table I)",
+        description="Run an exported policy in native MuJoCo the way a robot runs it (its own "
+        "observation builder from joint and IMU readings, onnxruntime), on the paper's hard "
+        "settings: narrow flat path with pushes (0.6 m/s), slope 0.2, stairs 0.08 m, at widths "
+        "0.25/0.30/0.35 m; 100 episodes of 25 s at 0.3 m/s (dt 0.002 x 10). Writes eval.json, "
+        "table1.md and width.png into --out.")
+    e.add_argument("policy", help="a policy directory (policy.onnx + policy.json) or either file")
+    e.add_argument("--out", default=None, help="output directory (default: <policy>/eval)")
+    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--duration", type=float, default=None, help="s (default 25; --sim train 20)")
+    e.add_argument("--speed", type=float, default=None,
+                   help="heading command m/s (default 0.3; --sim train 0.5)")
+    e.add_argument("--widths", type=float, nargs="+", default=None, metavar="W",
+                   help="path widths in m (default 0.25 0.30 0.35)")
+    e.add_argument("--terrains", nargs="+", default=None, metavar="T",
+                   help="flat slope stairs (default all three); also planar (open ground)")
+    e.add_argument("--push", type=float, default=0.6, metavar="V",
+                   help="max push velocity (m/s) on flat; 0: no pushes (default 0.6)")
+    e.add_argument("--track", default=None,
+                   help="one named track instead (e.g. realworld; dbhl terrain --list)")
+    e.add_argument("--sim", default="eval", choices=("eval", "train"),
+                   help="eval: dt 0.002 x 10 (Unitree's sim-to-sim); train: the policy's own")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--json", action="store_true", help="print the results as JSON")
+    e.add_argument("--push-test", action="store_true",
+                   help="the paper's Fig. 5: a lateral push of 0.6 m/s at t = 0.1 s on the "
+                   "narrow flat path; ZMP distance over time (+ snapshots)")
+    e.add_argument("--compare", nargs="*", default=[], metavar="POLICY",
+                   help="--push-test: more policies on the same plot")
+    e.add_argument("--no-snapshots", action="store_true", help="--push-test without renders")
+    e.set_defaults(func=evaluate)
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    from dbhl.eval.evaluate import evaluate as run
+    from dbhl.eval.evaluate import push_test, write_outputs
+    from dbhl.eval.settings import EXTRA_TERRAINS, TERRAINS, EvalConfig, PushConfig
+    from dbhl.runtime.contract import load_policy
+    from dbhl.terrain.tracks import track_names
+
+    load_policy(args.policy)  # a missing or mismatched policy fails here, in one line
+    policy_dir = Path(args.policy) if Path(args.policy).is_dir() else Path(args.policy).parent
+    out = Path(args.out) if args.out else policy_dir / "eval"
+    if args.push_test:
+        for other in args.compare:
+            load_policy(other)
+        width = args.widths[0] if args.widths else 0.30
+        traces = push_test([args.policy, *args.compare], out, width=width,
+                           snapshots=not args.no_snapshots, sim_name=args.sim)
+        for name, tr in traces.items():
+            peak = max(tr["zmp_distance"]) if tr["zmp_distance"] else float("nan")
+            state = f"fell at {tr['fall_time']:.2f} s" if tr["fell"] else "stood"
+            print(f"{name}: {state}, "
+                  f"peak ZMP distance {peak:.3f} m")
+        print(f"wrote {out / 'push_zmp.png'} and {out / 'push.json'}")
+        return 0
+    if args.track is not None and args.track not in track_names():
+        raise DbhlError(f"unknown track {args.track!r}; allowed: {', '.join(track_names())}")
+    for t in args.terrains or ():
+        if t not in TERRAINS + EXTRA_TERRAINS:
+            raise DbhlError(f"unknown terrain {t!r}; allowed: "
+                            f"{', '.join(TERRAINS + EXTRA_TERRAINS)}")
+    kw = {k: v for k, v in (("terrains", tuple(args.terrains or ())),
+                            ("widths", tuple(args.widths or ()))) if v}
+    cfg = EvalConfig(episodes=args.episodes, sim=args.sim, duration_s=args.duration,
+                     speed=args.speed, seed=args.seed,
+                     push=PushConfig(max_velocity=args.push), **kw)
+    report = run(args.policy, cfg, track=args.track, progress=not args.json)
+    paths = write_outputs(report, out)
+    if args.json:
+        print(json.dumps(report["results"]))
+    else:
+        print((out / "table1.md").read_text())
+        print(f"wrote {paths['json']}, {paths['table']}, {paths['plot']} "
+              f"({report['seconds']:.0f} s)")
+    return 0

@@ -1,0 +1,106 @@
+"""`dbhl train` and `dbhl export`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from dbhl.errors import DbhlError
+
+OVERRIDE_PREFIXES = ("env", "learner")
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    t = sub.add_parser(
+        "train", help="train a task with PPO (reward-vector critic, symmetry loss)",
+        description="Train a registered task. Any config value can be set from the command "
+        "line: --env.<path> VALUE for the task (e.g. --env.rewards.weights.zmp 2.0, "
+        "--env.sim.substeps 8) and --learner.<path> VALUE for the learner (e.g. "
+        "--learner.algorithm.learning_rate 3e-4, --learner.actor.hidden_dims 128,64). "
+        "The run directory gets run.json, config.json, TensorBoard events, checkpoints and, "
+        "at the end, policy.onnx + policy.json.")
+    t.add_argument("--task", default=None, help="a registered task (default dbhl)")
+    t.add_argument("--num-envs", type=int, default=None, help="worlds (default: the task's)")
+    t.add_argument("--max-iterations", type=int, default=None,
+                   help="total PPO iterations of the run (default 1500)")
+    t.add_argument("--max-minutes", type=float, default=None,
+                   help="stop after this much wall time (a checkpoint is written)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--run-dir", default=None, help="default: runs/<task>/<date_time>")
+    t.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
+                   help="continue a run from its newest checkpoint (or the one given)")
+    t.add_argument("--device", default=None, help="cpu (default) or cuda[:i]")
+    t.add_argument("--backend", default="cpu", help="simulator: cpu (mujoco.batch) or warp")
+    t.add_argument("--value-heads", default=None, choices=("vector", "single"),
+                   help="single: the ablation with one value head on the summed reward")
+    t.add_argument("--no-export", action="store_true", help="skip policy.onnx at the end")
+    t.set_defaults(func=train, accepts_overrides=True)
+
+    e = sub.add_parser("export", help="write policy.onnx + policy.json from a run or checkpoint")
+    e.add_argument("run", metavar="RUN_OR_CHECKPOINT")
+    e.add_argument("--out", required=True, help="output directory")
+    e.set_defaults(func=export)
+
+
+def parse_config_overrides(tokens: list[str]) -> dict[str, dict[str, str]]:
+    """`--env.a.b 1 --learner.c=2` -> {"env": {"a.b": "1"}, "learner": {"c": "2"}}."""
+    out: dict[str, dict[str, str]] = {p: {} for p in OVERRIDE_PREFIXES}
+    i = 0
+    while i < len(tokens):
+        tok = tokens[i]
+        head, dot, path = tok[2:].partition(".") if tok.startswith("--") else ("", "", "")
+        if head not in OVERRIDE_PREFIXES or not dot or not path:
+            raise DbhlError(f"unknown option {tok!r}; config values are set with "
+                            f"--env.<path> VALUE or --learner.<path> VALUE")
+        path, eq, value = path.partition("=")
+        if not eq:
+            if i + 1 >= len(tokens):
+                raise DbhlError(f"{tok} needs a value")
+            i += 1
+            value = tokens[i]
+        out[head][path] = value
+        i += 1
+    return out
+
+
+def train(args: argparse.Namespace) -> int:
+    from dbhl.learner.run import TrainingRun, TrainSettings
+
+    overrides = parse_config_overrides(getattr(args, "overrides", []))
+    if args.resume:
+        given = [flag for flag, v in (("--num-envs", args.num_envs), ("--run-dir", args.run_dir),
+                                      ("--value-heads", args.value_heads)) if v is not None]
+        given += [f"--{p}.*" for p in OVERRIDE_PREFIXES if overrides[p]]
+        if given:
+            raise DbhlError(f"--resume continues a run with its own config; drop {', '.join(given)}"
+                            " (only --max-iterations, --max-minutes, --device may change)")
+        run = TrainingRun.resume(args.resume, task=args.task, max_iterations=args.max_iterations,
+                                 max_minutes=args.max_minutes, device=args.device)
+        print(f"resuming {run.run_dir} at iteration {run.completed_iterations}")
+    else:
+        settings = TrainSettings(
+            task=args.task or "dbhl", num_envs=args.num_envs, seed=args.seed,
+            max_iterations=args.max_iterations or TrainSettings.max_iterations,
+            max_minutes=args.max_minutes, device=args.device or "cpu", backend=args.backend,
+            value_heads=args.value_heads, env_overrides=overrides["env"],
+            learner_overrides=overrides["learner"])
+        run = TrainingRun.start(settings, args.run_dir)
+        print(f"training {settings.task} with {run.env.num_envs} worlds into {run.run_dir}")
+    done = run.train(progress=True, export=not args.no_export)
+    print(f"{done}/{run.settings.max_iterations} iterations; checkpoint "
+          f"{run.runner.last_checkpoint}; TensorBoard: tensorboard --logdir {run.run_dir}")
+    if not args.no_export:
+        print(f"policy: {run.run_dir / 'policy.onnx'} + policy.json")
+    return 0
+
+
+def export(args: argparse.Namespace) -> int:
+    from dbhl.learner.checkpoint import resolve_checkpoint
+    from dbhl.learner.run import TrainingRun
+
+    run_dir, checkpoint = resolve_checkpoint(args.run)
+    run = TrainingRun.resume(checkpoint, device="cpu", num_envs=1, write=False)
+    onnx_path, json_path = run.export(Path(args.out))
+    print(f"wrote {onnx_path} and {json_path} (iteration {run.completed_iterations} of "
+          f"{run_dir})")
+    return 0

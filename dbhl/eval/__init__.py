@@ -1,0 +1,1 @@
+"""Sim-to-sim evaluation of exported policies: the paper's Table I settings, the push test."""

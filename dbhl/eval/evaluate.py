@@ -1,0 +1,179 @@
+"""`dbhl eval`: the paper's settings for one exported policy, in native MuJoCo sim-to-sim."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dbhl.eval.metrics import summarize
+from dbhl.eval.report import plot_against_width, table1, width_key, write_json
+from dbhl.eval.rollout import SimToSim, random_pushes, single_push
+from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, sim_settings
+from dbhl.runtime.policy import OnnxPolicy
+from dbhl.terrain.config import SubTerrainParams
+from dbhl.terrain.terrain import Terrain, make_single
+from dbhl.terrain.tracks import NARROW_LENGTH, make_track
+
+
+def setting_terrain(kind: str, width: float, cfg: EvalConfig) -> Terrain:
+    """flat / slope / stairs at `width` with the configured difficulty (the paper's hard one)."""
+    from dbhl.terrain.tracks import HARD_STEP_TREAD
+
+    return make_single(SubTerrainParams(
+        kind=kind, width=width, slope=cfg.slope if kind == "slope" else 0.0,
+        step_height=cfg.step_height if kind == "stairs" else 0.0, step_tread=HARD_STEP_TREAD,
+        narrow_length=NARROW_LENGTH))
+
+
+def settings_of(cfg: EvalConfig, track: str | None = None) -> list[tuple[str, float | None]]:
+    """(terrain, width) pairs to run; a named track is one setting of its own."""
+    if track is not None:
+        return [(track, None)]
+    return [(t, w) for t in cfg.terrains for w in cfg.widths]
+
+
+def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
+             track: str | None = None, progress: bool = True) -> dict[str, Any]:
+    """Run every setting; returns {"results": {terrain: {width: metrics}}, ...meta}."""
+    cfg = cfg or EvalConfig()
+    policy = OnnxPolicy(policy_path)
+    sim = sim_settings(cfg.sim, policy.contract, duration_s=cfg.duration_s, speed=cfg.speed)
+    todo = settings_of(cfg, track)
+    steps = int(round(sim.duration_s / policy.control_dt))
+    bar = _bar(len(todo) * steps, progress)
+    rng = np.random.default_rng(cfg.seed)
+    results: dict[str, dict[str, dict]] = {}
+    began = time.perf_counter()
+    timings = []
+    for terrain_name, width in todo:
+        terrain = make_track(terrain_name) if width is None else \
+            setting_terrain(terrain_name, width, cfg)
+        runner = SimToSim(policy, terrain, cfg.episodes, timestep=sim.timestep,
+                          substeps=sim.substeps, nthread=cfg.nthread)
+        push = None
+        if terrain_name == "flat":  # the paper's flat setting is the push test
+            push = random_pushes(cfg.episodes, sim.duration_s, cfg.push.max_velocity,
+                                 cfg.push.mean_interval_s, rng)
+        start = time.perf_counter()
+        out = runner.run(sim.duration_s, sim.speed, push=push,
+                         progress=bar.update if bar is not None else None)
+        timings.append(time.perf_counter() - start)
+        key = width_key(width if width is not None else _track_width(terrain_name))
+        results.setdefault(terrain_name, {})[key] = {
+            **summarize(out.x_displacement), "falls": int(out.fell.sum()),
+            "unstable": out.unstable}
+    if bar is not None:
+        bar.close()
+    return {"policy": str(policy_path), "source": policy.contract.get("source", {}),
+            "task": policy.contract.get("task"), "sim": vars(sim) | {"name": cfg.sim},
+            "push": vars(cfg.push), "seed": cfg.seed, "results": results,
+            "seconds": time.perf_counter() - began, "seconds_per_setting": timings}
+
+
+def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
+                  name: str = "policy") -> dict[str, Path]:
+    """eval.json, table1.md, width.png in `out_dir`."""
+    out = Path(out_dir)
+    paths = {"json": write_json(report, out / "eval.json")}
+    sim: dict = report["sim"]
+    header = (f"Sim-to-sim ({sim['name']}: dt {sim['timestep']} x {sim['substeps']}, "
+              f"{sim['duration_s']:g} s at {sim['speed']:g} m/s), "
+              f"{_episodes(report)} episodes per setting; success = x-displacement >= 4 m.\n\n")
+    (out / "table1.md").write_text(header + table1(report["results"],
+                                                   {name: report["results"]}) + "\n")
+    paths["table"] = out / "table1.md"
+    paths["plot"] = plot_against_width(report["results"], out / "width.png",
+                                       {name: report["results"]})
+    return paths
+
+
+def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: float = 0.30,
+              at_s: float = 0.1, delta_vy: float = 0.6, duration_s: float = 4.0,
+              episodes: int = 1, sim_name: str = "eval", snapshots: bool = True
+              ) -> dict[str, Any]:
+    """The paper's Fig. 5: a lateral push Δv_y at t = 0.1 s on the narrow flat path; the
+    ZMP distance over time of each policy on one plot (+ offscreen snapshots)."""
+    cfg = EvalConfig(terrains=("flat",), widths=(width,), episodes=episodes)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    traces = {}
+    for path in policy_paths:
+        policy = OnnxPolicy(path)
+        sim: SimSettings = sim_settings(sim_name, policy.contract, duration_s=duration_s,
+                                        speed=0.3 if sim_name == "eval" else 0.5)
+        runner = SimToSim(policy, setting_terrain("flat", width, cfg), episodes,
+                          timestep=sim.timestep, substeps=sim.substeps)
+        res = runner.run(duration_s, sim.speed, push=single_push(episodes, at_s, delta_vy),
+                         record=True)
+        name = _policy_name(path, traces)
+        traces[name] = {"t": res.times.tolist(), "zmp_distance": np.nanmean(
+            res.zmp_distance, axis=1).tolist() if np.isfinite(res.zmp_distance).any() else [],
+            "fell": bool(res.fell.any()), "fall_time": float(res.fall_time.min())}
+        if snapshots:
+            from dbhl.viz.snapshots import push_snapshots
+
+            push_snapshots(policy, setting_terrain("flat", width, cfg), sim, at_s, delta_vy,
+                           out / f"push_{name}.png")
+    _plot_push(traces, out / "push_zmp.png", at_s)
+    write_json({"width": width, "at_s": at_s, "delta_vy": delta_vy, "traces": traces},
+               out / "push.json")
+    return traces
+
+
+def _plot_push(traces: dict, path: Path, at_s: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    for name, tr in traces.items():
+        if tr["zmp_distance"]:
+            ax.plot(tr["t"], tr["zmp_distance"], label=name + (" (fell)" if tr["fell"] else ""))
+    ax.axvline(at_s, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("ZMP distance (m)")
+    ax.set_title(f"lateral push Δv_y at t = {at_s:.1f} s")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _policy_name(path: str, taken: dict) -> str:
+    p = Path(path)
+    base = (p if p.is_dir() else p.parent).name or "policy"
+    name, i = base, 2
+    while name in taken:
+        name, i = f"{base}-{i}", i + 1
+    return name
+
+
+def _track_width(name: str) -> float:
+    from dbhl.terrain.tracks import REALWORLD
+
+    return REALWORLD.width if name == "realworld" else float(name.rsplit("_", 1)[1])
+
+
+def _episodes(report: dict) -> int:
+    for by_width in report["results"].values():
+        for m in by_width.values():
+            return int(m["episodes"])
+    return 0
+
+
+def _bar(total: int, enabled: bool):
+    if not enabled or os.environ.get("DBHL_NO_PROGRESS") == "1":
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="step", desc="sim-to-sim", dynamic_ncols=True)
+
+
+__all__ = ["EvalConfig", "PushConfig", "evaluate", "push_test", "setting_terrain",
+           "write_outputs"]

@@ -1,0 +1,49 @@
+"""`dbhl experiment --quick`: every stage runs, the outputs aggregate over seeds, and a second
+run skips the finished stages (resume)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dbhl.cli.main import main
+from dbhl.experiments.runner import aggregate
+
+
+def test_quick_ablation_runs_then_resumes_without_redoing_stages(tmp_path, capsys):
+    out = tmp_path / "zmp"
+    assert main(["experiment", "ablation", "zmp", "--quick", "--out", str(out)]) == 0
+    result = json.loads((out / "experiment.json").read_text())
+    assert set(result["summary"]) == {"DBHL", "DBHL w/o ZMP"}
+    assert result["summary"]["DBHL"]["flat"]["0.35"]["seeds"] == 2
+    assert (out / "table.md").read_text().count("| DBHL w/o ZMP |") == 2
+    for arm in ("dbhl", "dbhl_w_o_zmp"):
+        for seed in (0, 1):
+            assert (out / "runs" / arm / f"seed{seed}" / "policy.onnx").is_file()
+            assert (out / "eval" / arm / f"seed{seed}" / "eval.json").is_file()
+    mtime = (out / "runs" / "dbhl" / "seed0" / "policy.onnx").stat().st_mtime_ns
+    capsys.readouterr()
+    assert main(["experiment", "ablation", "zmp", "--quick", "--out", str(out)]) == 0
+    log = capsys.readouterr().out
+    assert log.count(": trained (") == 4 and log.count(": evaluated (") == 4
+    assert (out / "runs" / "dbhl" / "seed0" / "policy.onnx").stat().st_mtime_ns == mtime
+
+
+def test_aggregate_is_the_mean_and_std_over_seeds():
+    a = {"flat": {"0.25": {"success_rate": 0.2, "mxd": 1.0, "episodes": 10}}}
+    b = {"flat": {"0.25": {"success_rate": 0.6, "mxd": 3.0, "episodes": 10}}}
+    m = aggregate([a, b])["flat"]["0.25"]
+    assert m["success_rate"] == pytest.approx(0.4) and m["success_std"] == pytest.approx(0.2)
+    assert m["mxd"] == pytest.approx(2.0) and m["mxd_std"] == pytest.approx(1.0)
+    assert m["seeds"] == 2 and m["episodes"] == 20
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["experiment", "ablation", "magic"], "ablation 'magic'"),
+    (["experiment", "table1", "--runs", "Nobody=/x", "--quick"], "--runs names ['Nobody']"),
+    (["experiment", "table1", "--runs", "broken", "--quick"], "ARM=RUN_DIR"),
+])
+def test_bad_experiment_input_is_one_line(argv, message, capsys, tmp_path):
+    assert main([*argv, "--out", str(tmp_path / "x")]) == 2
+    assert message in capsys.readouterr().err
