@@ -81,8 +81,12 @@ def _skip_static_kinematics(spec: mujoco.MjSpec) -> None:
 
 
 def build_scene_spec(terrain: Terrain | None = None, robot: str = "h1_2",
-                     robot_cfg: RobotModelConfig | None = None) -> mujoco.MjSpec:
-    """The robot standing at the terrain's first spawn point (or the origin of a flat floor)."""
+                     robot_cfg: RobotModelConfig | None = None, *, sleep: bool = True
+                     ) -> mujoco.MjSpec:
+    """The robot standing at the terrain's first spawn point (or the origin of a flat floor).
+
+    `sleep=False` leaves MuJoCo's sleeping off (MuJoCo Warp has no per-tree "never" sleep
+    policy); the robot's physics is the same either way."""
     spec = build_robot_spec(robot, robot_cfg)
     _add_lights_and_sky(spec)
     spawn = (0.0, 0.0, 0.0)
@@ -93,7 +97,8 @@ def build_scene_spec(terrain: Terrain | None = None, robot: str = "h1_2",
 
         add_terrain(spec, terrain, contype=col.TERRAIN, conaffinity=col.ROBOT)
         spawn = tuple(float(v) for v in terrain.origins.reshape(-1, 3)[0])
-    _skip_static_kinematics(spec)
+    if sleep:
+        _skip_static_kinematics(spec)
     model = spec.compile()
     key = spec.add_key(name=HOME_KEY)
     key.qpos = home_qpos(model, robot, spawn=spawn)
@@ -102,6 +107,7 @@ def build_scene_spec(terrain: Terrain | None = None, robot: str = "h1_2",
 
 
 def build_scene(terrain: Terrain | None = None, robot: str = "h1_2",
-                robot_cfg: RobotModelConfig | None = None) -> mujoco.MjModel:
+                robot_cfg: RobotModelConfig | None = None, *, sleep: bool = True
+                ) -> mujoco.MjModel:
     """Compiled scene; see build_scene_spec."""
-    return build_scene_spec(terrain, robot, robot_cfg).compile()
+    return build_scene_spec(terrain, robot, robot_cfg, sleep=sleep).compile()

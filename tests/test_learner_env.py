@@ -47,7 +47,8 @@ def test_one_ppo_update_on_the_dbhl_task_with_the_vector_critic(augmentation):
     assert alg.storage.returns.shape == (4, 4, 21)
     losses = alg.update()
     assert {"value", "surrogate", "entropy", "symmetry", "symmetry_policy",
-            "symmetry_value"} <= set(losses)
+            "symmetry_value", "kl"} <= set(losses)
+    assert losses["kl"] >= 0.0
     assert all(math.isfinite(v) for v in losses.values()), losses
     stats = alg.rollout_stats
     assert stats["Value/total"] == pytest.approx(sum(stats[f"Value/{n}"]

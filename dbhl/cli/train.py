@@ -36,6 +36,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--no-export", action="store_true", help="skip policy.onnx at the end")
     t.set_defaults(func=train, accepts_overrides=True)
 
+    c = sub.add_parser("plot", help="training curves of a run (reward, episode length, terrain "
+                       "level, per-term rewards, values) as a PNG")
+    c.add_argument("run", metavar="RUN_DIR")
+    c.add_argument("--out", default=None, help="default: RUN_DIR/curves.png")
+    c.set_defaults(func=plot)
+
     e = sub.add_parser("export", help="write policy.onnx + policy.json from a run or checkpoint")
     e.add_argument("run", metavar="RUN_OR_CHECKPOINT")
     e.add_argument("--out", required=True, help="output directory")
@@ -103,4 +109,14 @@ def export(args: argparse.Namespace) -> int:
     onnx_path, json_path = run.export(Path(args.out))
     print(f"wrote {onnx_path} and {json_path} (iteration {run.completed_iterations} of "
           f"{run_dir})")
+    return 0
+
+
+def plot(args: argparse.Namespace) -> int:
+    from dbhl.learner.curves import plot_curves
+
+    if not Path(args.run, "config.json").is_file():
+        raise DbhlError(f"{args.run!r} is not a dbhl run directory (no config.json)")
+    path = plot_curves(args.run, args.out or Path(args.run) / "curves.png")
+    print(f"wrote {path}")
     return 0

@@ -172,9 +172,22 @@ class VectorPPO(PPO):
             self.symmetry.reset_stats()
         losses = super().update()
         losses["value"] *= self.num_heads  # report the sum of per-head losses, as optimized
+        losses["kl"] = self.policy_kl()
         if self.symmetry is not None:
             losses.update(self.symmetry.stats())
         return losses
+
+    @torch.no_grad()
+    def policy_kl(self, max_samples: int = 4096) -> float:
+        """Mean KL(old || new) of the policy over (up to `max_samples` of) the rollout just
+        used: how far this update moved it (rsl-rl computes it per mini-batch for the adaptive
+        lr and returns none). The storage still holds the rollout after `update()`."""
+        st = self.storage
+        obs = st.observations.flatten(0, 1)[:max_samples]
+        old = tuple(p.flatten(0, 1)[:max_samples] for p in st.distribution_params)
+        self.actor(obs, stochastic_output=True)
+        kl = self.actor.get_kl_divergence(old, self.actor.output_distribution_params)
+        return float(kl.mean())
 
     def compile(self, mode: str | None = None) -> None:
         super().compile(mode)

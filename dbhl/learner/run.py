@@ -123,6 +123,11 @@ def read_run(run_dir: str | os.PathLike) -> TrainSettings:
         raise DbhlError(f"{path} is corrupt ({err})") from err
 
 
+def distributed_rank() -> tuple[int, int]:
+    """(global rank, world size) under torchrun (RANK / WORLD_SIZE), else (0, 1)."""
+    return int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
+
+
 class TrainingRun:
     """The env, the runner and the run directory of one training run."""
 
@@ -134,17 +139,25 @@ class TrainingRun:
 
         self.settings = settings
         self.run_dir = Path(run_dir)
+        self.rank, world = distributed_rank()
         self.task_cfg, self.learner_cfg = build_configs(settings)
+        device = settings.device
+        if world > 1:  # torchrun: each rank its own worlds, seed and GPU; rank 0 writes
+            self.task_cfg = dataclasses.replace(self.task_cfg, seed=settings.seed + self.rank)
+            if device.startswith("cuda"):
+                device = f"cuda:{int(os.getenv('LOCAL_RANK', '0'))}"
+            write = write and self.rank == 0
         config = resolved_config(self.task_cfg, self.learner_cfg)
         config_path = self.run_dir / CONFIG_FILE
         if write:
             self._write_recipe(config, config_path, resuming=checkpoint is not None)
-        self.env = DbhlEnv(self.task_cfg, device=settings.device, backend=settings.backend)
+        self.env = DbhlEnv(self.task_cfg, device=device, backend=settings.backend)
         train_cfg = self.learner_cfg.to_rsl_rl()
         train_cfg["run_name"] = self.run_dir.name
         self.runner = VectorOnPolicyRunner(self.env, train_cfg,
                                            log_dir=str(self.run_dir) if write else None,
-                                           device=settings.device, verbose=verbose)
+                                           device=device, verbose=verbose)
+        self.write = write
         if checkpoint is not None:
             self.runner.load(str(checkpoint))
             self.runner.last_checkpoint = checkpoint
@@ -165,7 +178,7 @@ class TrainingRun:
     def start(cls, settings: TrainSettings, run_dir: str | os.PathLike | None = None,
               **kwargs: Any) -> TrainingRun:
         run_dir = Path(run_dir) if run_dir else default_run_dir(settings.task)
-        if (run_dir / RUN_FILE).exists():
+        if (run_dir / RUN_FILE).exists() and distributed_rank()[0] == 0:
             raise DbhlError(f"{str(run_dir)!r} already holds a run; resume it with --resume "
                             f"{run_dir} or choose another --run-dir")
         return cls(settings, run_dir, **kwargs)
@@ -202,7 +215,7 @@ class TrainingRun:
                                  total_iterations=s.max_iterations,
                                  max_seconds=None if s.max_minutes is None else
                                  60.0 * s.max_minutes, progress=progress)
-        if export:
+        if export and self.write:
             self.export(self.run_dir)
         return done
 

@@ -87,6 +87,23 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         self.completed_iterations = 0  # iterations done so far (a resumed run starts here)
         self.last_checkpoint: Path | None = None
 
+    def _configure_multi_gpu(self) -> None:
+        """rsl-rl's torchrun setup (NCCL, one GPU per rank); on CPU ranks gloo instead, so the
+        distributed path runs (and is tested) without GPUs."""
+        world = int(os.getenv("WORLD_SIZE", "1"))
+        if world <= 1 or str(self.device).startswith("cuda"):
+            super()._configure_multi_gpu()
+            return
+        import torch.distributed as dist
+
+        self.gpu_world_size, self.is_distributed = world, True
+        self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0"))
+        self.gpu_global_rank = int(os.getenv("RANK", "0"))
+        self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank,
+                                 "local_rank": self.gpu_local_rank, "world_size": world}
+        if not dist.is_initialized():
+            dist.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world)
+
     # ------------------------------------------------------------------ training loop
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False, *,
               total_iterations: int | None = None, max_seconds: float | None = None,

@@ -11,16 +11,17 @@ BACKENDS = ("cpu", "warp")
 
 
 def make_backend(name: str, model: mujoco.MjModel, num_worlds: int, **kwargs) -> SimBackend:
-    """A backend by name: 'cpu' (mujoco.batch) or 'warp' (MuJoCo Warp, GPU; separate issue)."""
+    """A backend by name: 'cpu' (mujoco.batch) or 'warp' (MuJoCo Warp; `device=` cuda[:i] or
+    cpu; needs the `gpu` extra)."""
     check_choice("backend", name, BACKENDS)
     if name == "cpu":
         from dbhl.sim.cpu import CpuBackend
 
+        kwargs.pop("device", None)
         return CpuBackend(model, num_worlds, **kwargs)
-    from dbhl.errors import DbhlError
+    from dbhl.sim.warp import WarpBackend
 
-    raise DbhlError("backend 'warp' is not available yet: install the GPU extra once it ships; "
-                    "use --backend cpu")
+    return WarpBackend(model, num_worlds, **kwargs)
 
 
 __all__ = ["BACKENDS", "RANDOMIZABLE_FIELDS", "SimBackend", "StepReport", "make_backend"]

@@ -61,8 +61,10 @@ class DbhlEnv(VecEnv):
         # ---- world ----
         self.terrain = make_track(cfg.track) if cfg.track else make_grid(cfg.curriculum.grid)
         self.model = build_scene(self.terrain, cfg.robot,
-                                 RobotModelConfig(timestep=cfg.sim.timestep))
-        self.sim = make_backend(backend, self.model, self.num_envs, nthread=cfg.sim.nthread)
+                                 RobotModelConfig(timestep=cfg.sim.timestep),
+                                 sleep=backend != "warp")  # Warp: no per-tree sleep policy
+        self.sim = make_backend(backend, self.model, self.num_envs, nthread=cfg.sim.nthread,
+                                device=str(self.device))
         self.queries = TerrainQueries(self.terrain, device=self.device, dtype=self.dtype)
         self.reader = StateReader(self.model, self.device, self.dtype)
         hs = cfg.observations.height_scan

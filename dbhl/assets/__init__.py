@@ -1,0 +1,1 @@
+"""Files shipped with dbhl: the trained policy of docs/results.md (policies/dbhl-cpu)."""

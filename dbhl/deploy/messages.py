@@ -1,0 +1,200 @@
+"""The H1-2's low-level messages ("hg" family: `rt/lowcmd`, `rt/lowstate`) as packed C structs,
+their CRC and the wireless remote, without DDS (docs/deploy.md has the facts).
+
+LowCmd_ (1004 bytes): mode_pr u8, mode_machine u8, 2 pad, 35 x MotorCmd_ (mode u8, 3 pad,
+q dq tau kp kd f32, reserve u32), reserve u32[4], crc u32.
+LowState_ (2092 bytes): version u32[2], mode_pr u8, mode_machine u8, 2 pad, tick u32,
+IMUState_ (quaternion f32[4] w x y z, gyroscope f32[3], accelerometer f32[3], rpy f32[3],
+temperature i16, 2 pad), 35 x MotorState_ (mode u8, 3 pad, q dq ddq tau_est f32,
+temperature i16[2], vol f32, sensor u32[2], motorstate u32, reserve u32[4]),
+wireless_remote u8[40], reserve u32[4], crc u32.
+
+CRC: the packed struct as little-endian u32 words without the last (the crc), CRC-32 with
+polynomial 0x04C11DB7, init 0xFFFFFFFF, one word at a time MSB first, no reflection, no final
+XOR (= CRC-32/MPEG-2 over each word's big-endian bytes), table-driven over numpy words.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dbhl.errors import DbhlError
+
+NUM_MOTORS = 35
+MOTOR_CMD = "B3x5fI"
+LOW_CMD = "<2B2x" + MOTOR_CMD * NUM_MOTORS + "5I"
+IMU = "4f3f3f3fh2x"
+MOTOR_STATE = "B3x4f2hf2II4I"
+LOW_STATE = "<2I2B2xI" + IMU + MOTOR_STATE * NUM_MOTORS + "40B5I"
+LOW_CMD_SIZE = struct.calcsize(LOW_CMD)  # 1004
+LOW_STATE_SIZE = struct.calcsize(LOW_STATE)  # 2092
+POLY = 0x04C11DB7
+
+
+def _crc_table() -> np.ndarray:
+    table = np.zeros(256, dtype=np.uint32)
+    for i in range(256):
+        c = i << 24
+        for _ in range(8):
+            c = ((c << 1) ^ POLY) if c & 0x80000000 else (c << 1)
+        table[i] = c & 0xFFFFFFFF
+    return table
+
+
+_TABLE = _crc_table()
+
+
+def crc32_words(words: np.ndarray) -> int:
+    """Unitree's CRC over u32 words (each fed MSB first)."""
+    table = _TABLE
+    crc = 0xFFFFFFFF
+    be = np.asarray(words, dtype="<u4").astype(">u4").tobytes()  # each word's MSB first
+    for b in be:
+        crc = ((crc << 8) & 0xFFFFFFFF) ^ int(table[((crc >> 24) ^ b) & 0xFF])
+    return crc
+
+
+def crc_of(packed: bytes) -> int:
+    """The CRC of a packed message: all words but the last (the crc field)."""
+    if len(packed) % 4:
+        raise DbhlError(f"a packed message has {len(packed)} bytes; allowed: a multiple of 4")
+    return crc32_words(np.frombuffer(packed[:-4], dtype="<u4"))
+
+
+@dataclass
+class MotorCmd:
+    mode: int = 0
+    q: float = 0.0
+    dq: float = 0.0
+    tau: float = 0.0
+    kp: float = 0.0
+    kd: float = 0.0
+
+
+@dataclass
+class LowCmd:
+    mode_pr: int = 0
+    mode_machine: int = 0
+    motor_cmd: list[MotorCmd] = field(default_factory=lambda: [MotorCmd()
+                                                               for _ in range(NUM_MOTORS)])
+    crc: int = 0
+
+    def pack(self, *, with_crc: bool = True) -> bytes:
+        if len(self.motor_cmd) != NUM_MOTORS:
+            raise DbhlError(f"LowCmd has {len(self.motor_cmd)} motor commands; allowed: "
+                            f"{NUM_MOTORS}")
+        values: list = [self.mode_pr, self.mode_machine]
+        for m in self.motor_cmd:
+            values += [m.mode, m.q, m.dq, m.tau, m.kp, m.kd, 0]
+        values += [0, 0, 0, 0, 0]
+        raw = struct.pack(LOW_CMD, *values)
+        if with_crc:
+            self.crc = crc_of(raw)
+            raw = raw[:-4] + struct.pack("<I", self.crc)
+        return raw
+
+    @classmethod
+    def unpack(cls, raw: bytes) -> LowCmd:
+        if len(raw) != LOW_CMD_SIZE:
+            raise DbhlError(f"LowCmd of {len(raw)} bytes; allowed: {LOW_CMD_SIZE}")
+        v = struct.unpack(LOW_CMD, raw)
+        motors = [MotorCmd(*v[2 + 7 * i: 2 + 7 * i + 6]) for i in range(NUM_MOTORS)]
+        return cls(v[0], v[1], motors, v[-1])
+
+    def crc_ok(self, raw: bytes) -> bool:
+        return crc_of(raw) == struct.unpack_from("<I", raw, len(raw) - 4)[0]
+
+
+@dataclass
+class MotorState:
+    mode: int = 0
+    q: float = 0.0
+    dq: float = 0.0
+    ddq: float = 0.0
+    tau_est: float = 0.0
+
+
+@dataclass
+class LowState:
+    mode_pr: int = 0
+    mode_machine: int = 0
+    tick: int = 0
+    quaternion: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)  # w, x, y, z
+    gyroscope: tuple[float, ...] = (0.0, 0.0, 0.0)
+    accelerometer: tuple[float, ...] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, ...] = (0.0, 0.0, 0.0)
+    motor_state: list[MotorState] = field(default_factory=lambda: [MotorState()
+                                                                   for _ in range(NUM_MOTORS)])
+    wireless_remote: bytes = bytes(40)
+    crc: int = 0
+
+    def pack(self, *, with_crc: bool = True) -> bytes:
+        values: list = [0, 0, self.mode_pr, self.mode_machine, self.tick, *self.quaternion,
+                        *self.gyroscope, *self.accelerometer, *self.rpy, 0]
+        for m in self.motor_state:
+            values += [m.mode, m.q, m.dq, m.ddq, m.tau_est, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0]
+        values += list(self.wireless_remote) + [0, 0, 0, 0, 0]
+        raw = struct.pack(LOW_STATE, *values)
+        if with_crc:
+            self.crc = crc_of(raw)
+            raw = raw[:-4] + struct.pack("<I", self.crc)
+        return raw
+
+    @classmethod
+    def unpack(cls, raw: bytes) -> LowState:
+        if len(raw) != LOW_STATE_SIZE:
+            raise DbhlError(f"LowState of {len(raw)} bytes; allowed: {LOW_STATE_SIZE}")
+        v = struct.unpack(LOW_STATE, raw)
+        i = 5
+        quat, gyro, acc, rpy = v[i:i + 4], v[i + 4:i + 7], v[i + 7:i + 10], v[i + 10:i + 13]
+        i += 14
+        motors = []
+        for _ in range(NUM_MOTORS):
+            motors.append(MotorState(*v[i:i + 5]))
+            i += 15
+        remote = bytes(v[i:i + 40])
+        return cls(v[2], v[3], v[4], quat, gyro, acc, rpy, motors, remote, v[-1])
+
+
+# ---------------------------------------------------------------- the wireless remote
+BUTTONS = ("R1", "L1", "start", "select", "R2", "L2", "F1", "F2", "A", "B", "X", "Y", "up",
+           "right", "down", "left")
+
+
+@dataclass(frozen=True)
+class Remote:
+    buttons: frozenset[str]
+    lx: float
+    ly: float
+    rx: float
+    ry: float
+
+    def velocity_command(self, scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+                         ) -> tuple[float, float, float]:
+        """Unitree's mapping: [ly, -lx, -rx] (times per-axis scales)."""
+        return (self.ly * scale[0], -self.lx * scale[1], -self.rx * scale[2])
+
+
+def parse_remote(raw: bytes) -> Remote:
+    if len(raw) != 40:
+        raise DbhlError(f"wireless_remote has {len(raw)} bytes; allowed: 40")
+    keys = struct.unpack_from("<H", raw, 2)[0]
+    lx, rx, ry = struct.unpack_from("<3f", raw, 4)
+    ly = struct.unpack_from("<f", raw, 20)[0]
+    return Remote(frozenset(b for i, b in enumerate(BUTTONS) if keys >> i & 1), lx, ly, rx, ry)
+
+
+def make_remote(buttons: tuple[str, ...] = (), lx: float = 0.0, ly: float = 0.0,
+                rx: float = 0.0, ry: float = 0.0) -> bytes:
+    """The 40 bytes a remote with these buttons pressed and stick values sends."""
+    unknown = set(buttons) - set(BUTTONS)
+    if unknown:
+        raise DbhlError(f"unknown buttons {sorted(unknown)}; allowed: {', '.join(BUTTONS)}")
+    raw = bytearray(40)
+    struct.pack_into("<H", raw, 2, sum(1 << BUTTONS.index(b) for b in buttons))
+    struct.pack_into("<3f", raw, 4, lx, rx, ry)
+    struct.pack_into("<f", raw, 20, ly)
+    return bytes(raw)
