@@ -87,3 +87,19 @@ def test_mismatched_or_missing_contracts_are_clear_errors(trained, tmp_path):
     (tmp_path / "policy.json").write_text(json.dumps(load_contract(trained.run_dir)))
     with pytest.raises(DbhlError, match="not a loadable ONNX"):
         load_policy(tmp_path)
+
+
+def test_the_shipped_policy_loads_and_matches_the_current_task():
+    """`make demo` runs the shipped policy: its contract must still be this code's task."""
+    from dbhl.cli.demo import SHIPPED
+    from dbhl.task.env import DbhlEnv
+    from dbhl.task.registry import make_task_config
+
+    session, contract = load_policy(SHIPPED)
+    env = DbhlEnv(make_task_config(contract["task"], num_envs=1, track="flat_0.35"))
+    assert contract["observations"]["policy"] == json.loads(json.dumps(
+        env.observations.layouts()["policy"]))
+    assert contract["actions"]["joints"] == list(env.action_joints)
+    assert contract["source"]["iteration"] == 378 and contract["source"]["env_steps"] > 4e6
+    obs = env.get_observations()["policy"].numpy()
+    assert np.isfinite(session.run(None, {"obs": obs})[0]).all()

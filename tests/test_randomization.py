@@ -76,7 +76,7 @@ def test_all_rows_off_is_the_nominal_model(model):
     torch.testing.assert_close(p, torch.ones_like(p))  # scales and ratios at 1
     assert r.privileged(torch.float32).dtype == torch.float32
     torch.testing.assert_close(r.total_mass, torch.full((N,), model.body_subtreemass[1],
-                                                        dtype=torch.float64))
+                                                        dtype=torch.float32))
     for _ in range(200):
         assert r.step_pushes(0.02).numel() == 0
         r.apply_torque_rfi()
@@ -151,14 +151,14 @@ def test_link_masses_and_load_within_range_and_reported(model):
         assert (scale >= 0.8).all() and (scale <= 1.2).all() and -1.0 <= load <= 3.0
         expected = nominal * scale
         expected[bodies.tolist().index(torso)] += load
-        np.testing.assert_allclose(mw.body_mass[bodies], expected, rtol=1e-12)
+        np.testing.assert_allclose(mw.body_mass[bodies], expected, rtol=1e-6)
         # inertia scaled with the link's own factor, not with the load (a point mass at the COM)
         np.testing.assert_allclose(mw.body_inertia[bodies],
-                                   model.body_inertia[bodies] * scale[:, None], rtol=1e-12)
-        assert mw.body_subtreemass[bodies[0]] == pytest.approx(expected.sum(), rel=1e-12)
-        assert float(r.total_mass[w]) == pytest.approx(expected.sum(), rel=1e-12)
+                                   model.body_inertia[bodies] * scale[:, None], rtol=1e-6)
+        assert mw.body_subtreemass[bodies[0]] == pytest.approx(expected.sum(), rel=1e-6)
+        assert float(r.total_mass[w]) == pytest.approx(expected.sum(), rel=1e-6)
         np.testing.assert_allclose(reported[w], mw.body_mass[ratio_cols] /
-                                   model.body_mass[ratio_cols], rtol=1e-12)
+                                   model.body_mass[ratio_cols], rtol=1e-6)
     assert not np.allclose(r.mass_scale.numpy(), 1.0)
 
 
@@ -176,10 +176,10 @@ def test_com_offset_moves_body_ipos_and_the_root_com(model):
     com = be.sensor("root_com").numpy()
     for w in range(N):
         np.testing.assert_allclose(be.batch.get_model(w).body_ipos[pelvis],
-                                   model.body_ipos[pelvis] + off[w], rtol=0, atol=1e-15)
+                                   model.body_ipos[pelvis] + off[w], rtol=0, atol=1e-6)
         # the base's frame is the world's at home: the whole-body COM moves by m_pelvis off / M
         shift = model.body_mass[pelvis] * off[w] / total
-        np.testing.assert_allclose(com[w], nominal_com + shift, atol=1e-12)
+        np.testing.assert_allclose(com[w], nominal_com + shift, atol=1e-6)
     names = r.privileged_names()
     assert "com_offset/x" not in names  # not in the paper's privileged vector by default
 
@@ -192,9 +192,9 @@ def test_pd_gains_change_the_actuator_force(model):
     assert ((kps >= 0.8) & (kps <= 1.2)).all() and ((kds >= 0.8) & (kds <= 1.2)).all()
     for w in range(N):
         mw = be.batch.get_model(w)
-        np.testing.assert_allclose(mw.actuator_gainprm[:, 0], kp0 * kps[w], rtol=1e-12)
-        np.testing.assert_allclose(mw.actuator_biasprm[:, 1], -kp0 * kps[w], rtol=1e-12)
-        np.testing.assert_allclose(mw.actuator_biasprm[:, 2], -kv0 * kds[w], rtol=1e-12)
+        np.testing.assert_allclose(mw.actuator_gainprm[:, 0], kp0 * kps[w], rtol=1e-6)
+        np.testing.assert_allclose(mw.actuator_biasprm[:, 1], -kp0 * kps[w], rtol=1e-6)
+        np.testing.assert_allclose(mw.actuator_biasprm[:, 2], -kv0 * kds[w], rtol=1e-6)
     # the privileged kp/kd columns are the controlled joints' factors, in action order
     act = [[model.actuator(i).name + "_joint" for i in range(model.nu)].index(j)
            for j in r.controlled_joints]
@@ -208,7 +208,7 @@ def test_pd_gains_change_the_actuator_force(model):
     err = (c + 0.01 - q[:, 7:]).numpy()
     expected = kp0 * kps * err - kv0 * kds * 0.1
     assert (np.abs(expected) < model.actuator_forcerange[:, 1]).all()
-    np.testing.assert_allclose(force, expected, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(force, expected, rtol=1e-6, atol=1e-6)
     assert not np.allclose(force[0], force[1])
 
 
@@ -245,7 +245,7 @@ def test_reported_values_describe_each_world(model):
         d.ctrl[:] = u
         for _ in range(30):
             mujoco.mj_step(mw, d)
-        np.testing.assert_allclose(be.qpos[w].numpy(), d.qpos, atol=1e-9)
+        np.testing.assert_allclose(be.qpos[w].numpy(), d.qpos, atol=1e-6)
 
 
 def test_friction_sets_every_robot_contact_and_changes_sliding(model):
@@ -298,9 +298,9 @@ def test_pushes_kick_the_base_at_their_times(model):
     kick = p.last_push[ids]
     assert (kick[:, :2].abs() <= 0.6).all() and (kick[:, 2] == 0).all()
     assert (kick[:, 3:].abs() <= 0.8).all() and (kick.abs() > 0).any(dim=1).all()
-    torch.testing.assert_close(be.qvel[ids, :3] - qvel0[ids, :3], kick[:, :3])
+    torch.testing.assert_close(be.qvel[ids, :3] - qvel0[ids, :3], kick[:, :3].double())
     # world angular velocity of the base changed by exactly the drawn Δω
-    torch.testing.assert_close(be.data_field("cvel")[ids, pelvis, :3] - cvel0[ids], kick[:, 3:])
+    torch.testing.assert_close(be.data_field("cvel")[ids, pelvis, :3] - cvel0[ids], kick[:, 3:].double())
     torch.testing.assert_close(be.qvel[[1, 2]], qvel0[[1, 2]])
     r.reset(torch.tensor([0]))
     assert (p.last_push[0] == 0).all() and p.time_left[0] > 0
@@ -331,7 +331,7 @@ def test_action_delay_sampling_and_target(model):
     r.reset()
     counts = torch.bincount(r.delay[:, 0], minlength=5).tolist()
     assert counts[0] == 0 and all(c > 0 for c in counts[1:])
-    torch.testing.assert_close(r.delay_s, r.delay.double() * dt)
+    torch.testing.assert_close(r.delay_s, r.delay.float() * dt)
     # the previous target for the first `delay` substeps, then the new one
     old, new = torch.zeros(256, 27), torch.ones(256, 27)
     for k in range(4):

@@ -92,6 +92,9 @@ def _write_onnx(module: torch.nn.Module, contract: dict[str, Any], path: Path) -
         entry = model.metadata_props.add()
         entry.key, entry.value = METADATA_KEY, json.dumps(contract, sort_keys=True)
         onnx.save(model, tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)

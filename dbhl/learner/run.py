@@ -15,7 +15,9 @@ rebuilt config equals the stored one and says so when the code's defaults change
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import time
@@ -154,9 +156,12 @@ class TrainingRun:
         self.env = DbhlEnv(self.task_cfg, device=device, backend=settings.backend)
         train_cfg = self.learner_cfg.to_rsl_rl()
         train_cfg["run_name"] = self.run_dir.name
-        self.runner = VectorOnPolicyRunner(self.env, train_cfg,
-                                           log_dir=str(self.run_dir) if write else None,
-                                           device=device, verbose=verbose)
+        quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(
+            io.StringIO())  # rsl-rl prints its resolved observation groups
+        with quiet:
+            self.runner = VectorOnPolicyRunner(self.env, train_cfg,
+                                               log_dir=str(self.run_dir) if write else None,
+                                               device=device, verbose=verbose)
         self.write = write
         if checkpoint is not None:
             self.runner.load(str(checkpoint))

@@ -298,7 +298,9 @@ class PushScheduler:
         self.backend, self.cfg = backend, cfg
         self.device = torch.device(device) if device is not None else backend.device
         self.generator = generator
-        self.dtype = backend.dtype
+        # draws in float32 whatever the backend's precision: the same seed gives the same
+        # worlds on mujoco.batch (float64) and MuJoCo Warp (float32)
+        self.dtype = torch.float32
         model = backend.model
         root = model.body(ROOT).id
         jnt = int(model.body_jntadr[root])
@@ -369,7 +371,9 @@ class Randomizer:
         self.cfg = cfg = cfg or RandomizationConfig()
         self.figures = figures = figures or load_figures()
         self.device = torch.device(device) if device is not None else backend.device
-        self.dtype = backend.dtype
+        # draws in float32 whatever the backend's precision: the same seed gives the same
+        # worlds on mujoco.batch (float64) and MuJoCo Warp (float32)
+        self.dtype = torch.float32
         if generator is None:
             generator = torch.Generator(device=self.device)
             generator.manual_seed(0 if seed is None else int(seed))
