@@ -300,7 +300,8 @@ def test_pushes_kick_the_base_at_their_times(model):
     assert (kick[:, 3:].abs() <= 0.8).all() and (kick.abs() > 0).any(dim=1).all()
     torch.testing.assert_close(be.qvel[ids, :3] - qvel0[ids, :3], kick[:, :3].double())
     # world angular velocity of the base changed by exactly the drawn Δω
-    torch.testing.assert_close(be.data_field("cvel")[ids, pelvis, :3] - cvel0[ids], kick[:, 3:].double())
+    torch.testing.assert_close(be.data_field("cvel")[ids, pelvis, :3] - cvel0[ids],
+                               kick[:, 3:].double())
     torch.testing.assert_close(be.qvel[[1, 2]], qvel0[[1, 2]])
     r.reset(torch.tensor([0]))
     assert (p.last_push[0] == 0).all() and p.time_left[0] > 0

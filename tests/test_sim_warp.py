@@ -64,10 +64,9 @@ def test_same_trajectories_from_the_same_states_and_controls(backends):
 
 
 def test_the_task_gives_the_same_observations_and_reward_terms():
+    from dbhl.overrides import apply_overrides
     from dbhl.task.env import DbhlEnv
     from dbhl.task.registry import make_task_config
-
-    from dbhl.overrides import apply_overrides
 
     # per-world action delay (MuJoCo's actuator history) is off here: with it the two engines
     # differ by ~1 rad/s of joint velocity after the first control step (a known gap of the

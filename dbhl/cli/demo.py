@@ -34,6 +34,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def demo(args: argparse.Namespace) -> int:
+    if not args.no_video:  # MuJoCo reads MUJOCO_GL once, when first imported: choose it first
+        from dbhl.viz.gl import choose_gl_backend
+
+        choose_gl_backend()
     from dbhl.eval.evaluate import evaluate, write_outputs
     from dbhl.eval.settings import EvalConfig
     from dbhl.runtime.contract import load_policy
@@ -137,10 +141,6 @@ def _plots(reports: dict, out: Path) -> list[str]:
 
 def _video(policy: str, out: Path) -> list[str]:
     from dbhl.errors import DbhlError as Error
-    from dbhl.viz.gl import choose_gl_backend, import_mujoco
-
-    choose_gl_backend()
-    import_mujoco()
     from dbhl.viz.play import PlayConfig, run_play
 
     path = out / "realworld.mp4"
