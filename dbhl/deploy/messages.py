@@ -64,6 +64,12 @@ def crc_of(packed: bytes) -> int:
     return crc32_words(np.frombuffer(packed[:-4], dtype="<u4"))
 
 
+def _sealed(raw: bytes, with_crc: bool, crc: int) -> tuple[bytes, int]:
+    """The packed message with its CRC in the last word (or `crc` as given)."""
+    crc = crc_of(raw) if with_crc else crc
+    return raw[:-4] + struct.pack("<I", crc), crc
+
+
 @dataclass
 class MotorCmd:
     mode: int = 0
@@ -90,10 +96,7 @@ class LowCmd:
         for m in self.motor_cmd:
             values += [m.mode, m.q, m.dq, m.tau, m.kp, m.kd, 0]
         values += [0, 0, 0, 0, 0]
-        raw = struct.pack(LOW_CMD, *values)
-        if with_crc:
-            self.crc = crc_of(raw)
-            raw = raw[:-4] + struct.pack("<I", self.crc)
+        raw, self.crc = _sealed(struct.pack(LOW_CMD, *values), with_crc, self.crc)
         return raw
 
     @classmethod
@@ -137,10 +140,7 @@ class LowState:
         for m in self.motor_state:
             values += [m.mode, m.q, m.dq, m.ddq, m.tau_est, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0]
         values += list(self.wireless_remote) + [0, 0, 0, 0, 0]
-        raw = struct.pack(LOW_STATE, *values)
-        if with_crc:
-            self.crc = crc_of(raw)
-            raw = raw[:-4] + struct.pack("<I", self.crc)
+        raw, self.crc = _sealed(struct.pack(LOW_STATE, *values), with_crc, self.crc)
         return raw
 
     @classmethod

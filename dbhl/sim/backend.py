@@ -10,6 +10,7 @@ import abc
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 import torch
 
 from dbhl.errors import DbhlError
@@ -155,3 +156,17 @@ def check_randomizable(name: str) -> str:
 
 def needs_setconst(names: set[str]) -> bool:
     return bool(names & _SETCONST_FIELDS)
+
+
+def ctrl_history_columns(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """For every actuator with delay samples: the columns of its sample values in the history
+    buffer and its actuator index. An actuator's block is [user, head, nsample times, nsample
+    values] (MuJoCo's layout)."""
+    cols, acts = [], []
+    for i in range(model.nu):
+        nsample = int(model.actuator_history[i, 0])
+        if nsample > 0:
+            start = int(model.actuator_historyadr[i]) + 2 + nsample
+            cols += range(start, start + nsample)
+            acts += [i] * nsample
+    return np.array(cols, dtype=np.int64), np.array(acts, dtype=np.int64)

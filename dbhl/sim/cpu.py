@@ -20,6 +20,7 @@ from dbhl.sim.backend import (
     StepReport,
     check_num_worlds,
     check_randomizable,
+    ctrl_history_columns,
     needs_setconst,
 )
 
@@ -168,19 +169,9 @@ class CpuBackend(SimBackend):
 
 def _ctrl_history(model: mujoco.MjModel, batch: Batch
                   ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-    """The batch's history rows and, for every actuator with samples, the columns of its
-    sample values and its actuator index. An actuator's block is [user, head, nsample times,
-    nsample values] (MuJoCo's layout)."""
-    cols, acts = [], []
-    for i in range(model.nu):
-        nsample = int(model.actuator_history[i, 0])
-        if nsample > 0:
-            start = int(model.actuator_historyadr[i]) + 2 + nsample
-            cols += range(start, start + nsample)
-            acts += [i] * nsample
-    if not cols:
-        return None, np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return batch.bind("history"), np.array(cols), np.array(acts)
+    """The batch's history rows and the delay samples' columns / actuators."""
+    cols, acts = ctrl_history_columns(model)
+    return (batch.bind("history") if len(cols) else None), cols, acts
 
 
 def _np_ids(ids: torch.Tensor | np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from dbhl.sim.backend import (
     StepReport,
     check_num_worlds,
     check_randomizable,
+    ctrl_history_columns,
     needs_setconst,
 )
 
@@ -91,7 +92,7 @@ class WarpBackend(SimBackend):
         self._xfrc, self._qfrc = t(d.xfrc_applied), t(d.qfrc_applied)
         self._sensordata, self._warmstart = t(d.sensordata), t(d.qacc_warmstart)
         self._history = t(d.history) if model.nhistory else None
-        self._history_cols, self._history_act = _history_columns(model)
+        self._history_cols, self._history_act = ctrl_history_columns(model)
         self._qpos0 = torch.as_tensor(model.qpos0, dtype=self.dtype, device=self.device)
         self._fields: dict[str, torch.Tensor] = {}
         self._model_fields: dict[str, torch.Tensor] = {}
@@ -215,17 +216,6 @@ class WarpBackend(SimBackend):
     @property
     def total_unstable(self) -> int:
         return self._total_unstable
-
-
-def _history_columns(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
-    cols, acts = [], []
-    for i in range(model.nu):
-        nsample = int(model.actuator_history[i, 0])
-        if nsample > 0:
-            start = int(model.actuator_historyadr[i]) + 2 + nsample
-            cols += range(start, start + nsample)
-            acts += [i] * nsample
-    return np.array(cols, dtype=np.int64), np.array(acts, dtype=np.int64)
 
 
 def _ids(ids: torch.Tensor | np.ndarray, device: torch.device) -> torch.Tensor:
