@@ -183,6 +183,12 @@ class WarpBackend(SimBackend):
         idx = _ids(ids, self.device)
         if idx.numel() == 0:
             return
+        # MuJoCo's own reset of those worlds first (time, delay-history times, warm start), as
+        # mujoco.batch's reset does; then the given state
+        mask = torch.zeros(self.num_worlds, dtype=torch.bool, device=self.device)
+        mask[idx] = True
+        with self.wp.ScopedDevice(self.wp_device):
+            self.mjw.reset_data(self.m, self.d, reset=self.wp.from_torch(mask))
         self._qpos[idx] = qpos.to(self.device, self.dtype)
         self._qvel[idx] = qvel.to(self.device, self.dtype)
         if ctrl is not None:
