@@ -10,23 +10,18 @@ from typing import Any
 import numpy as np
 
 from dbhl.eval.metrics import summarize
-from dbhl.eval.report import plot_against_width, table1, width_key, write_json
+from dbhl.eval.report import plot_against_width, table1, width_key
 from dbhl.eval.rollout import SimToSim, random_pushes, single_push
 from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, sim_settings
+from dbhl.files import write_json
 from dbhl.runtime.policy import OnnxPolicy
-from dbhl.terrain.config import SubTerrainParams
-from dbhl.terrain.terrain import Terrain, make_single
-from dbhl.terrain.tracks import NARROW_LENGTH, make_track
+from dbhl.terrain.terrain import Terrain
+from dbhl.terrain.tracks import make_track, narrow_track
 
 
 def setting_terrain(kind: str, width: float, cfg: EvalConfig) -> Terrain:
     """flat / slope / stairs at `width` with the configured difficulty (the paper's hard one)."""
-    from dbhl.terrain.tracks import HARD_STEP_TREAD
-
-    return make_single(SubTerrainParams(
-        kind=kind, width=width, slope=cfg.slope if kind == "slope" else 0.0,
-        step_height=cfg.step_height if kind == "stairs" else 0.0, step_tread=HARD_STEP_TREAD,
-        narrow_length=NARROW_LENGTH))
+    return narrow_track(kind, width, slope=cfg.slope, step_height=cfg.step_height)
 
 
 def settings_of(cfg: EvalConfig, track: str | None = None) -> list[tuple[str, float | None]]:
@@ -78,7 +73,7 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
                   name: str = "policy") -> dict[str, Path]:
     """eval.json, table1.md, width.png in `out_dir`."""
     out = Path(out_dir)
-    paths = {"json": write_json(report, out / "eval.json")}
+    paths = {"json": write_json(out / "eval.json", report)}
     sim: dict = report["sim"]
     header = (f"Sim-to-sim ({sim['name']}: dt {sim['timestep']} x {sim['substeps']}, "
               f"{sim['duration_s']:g} s at {sim['speed']:g} m/s), "
@@ -119,8 +114,8 @@ def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: flo
             push_snapshots(policy, setting_terrain("flat", width, cfg), sim, at_s, delta_vy,
                            out / f"push_{name}.png")
     _plot_push(traces, out / "push_zmp.png", at_s)
-    write_json({"width": width, "at_s": at_s, "delta_vy": delta_vy, "traces": traces},
-               out / "push.json")
+    write_json(out / "push.json", {"width": width, "at_s": at_s, "delta_vy": delta_vy,
+                                   "traces": traces})
     return traces
 
 

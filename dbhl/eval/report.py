@@ -3,7 +3,6 @@ success-rate / MXD against width plots (the paper's Fig. 3)."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -75,8 +74,3 @@ def plot_against_width(results: Mapping[str, Mapping], path: str | Path,
     return path
 
 
-def write_json(data: Mapping, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2) + "\n")
-    return path

@@ -27,6 +27,7 @@ from dbhl.runtime.frames import quat_to_matrix
 from dbhl.runtime.policy import OnnxPolicy
 from dbhl.scene import build_scene, home_qpos
 from dbhl.sim.cpu import CpuBackend
+from dbhl.task import zmp as zmp_lib
 from dbhl.terrain import TerrainQueries
 from dbhl.terrain.terrain import Terrain
 
@@ -96,6 +97,10 @@ class SimToSim:
     def _sensor(self, name: str) -> np.ndarray:
         a, d = self._adr[name]
         return self.sim.sensordata.numpy()[:, a:a + d]
+
+    def _feet(self, name: str) -> np.ndarray:
+        """(N, 2, dim) left and right foot sensor `left_<name>`, `right_<name>`."""
+        return np.stack([self._sensor(f"left_{name}"), self._sensor(f"right_{name}")], 1)
 
     def _path_top(self, x: np.ndarray) -> np.ndarray:
         """The walkway's top height along its centreline (y = 0) at x."""
@@ -177,7 +182,7 @@ class SimToSim:
         r = quat_to_matrix(self._sensor("pelvis_quat"))
         tilt = r[:, 2, 2] < math.cos(MAX_TILT)
         low = pos[:, 2] - self._path_top(pos[:, 0]) < MIN_BASE_HEIGHT
-        soles = np.stack([self._sensor("left_sole_pos"), self._sensor("right_sole_pos")], 1)
+        soles = self._feet("sole_pos")
         tops = self._path_top(soles[..., 0].reshape(-1)).reshape(-1, 2)
         off = (soles[..., 2] < tops - FOOT_DROP).any(1)
         finite = np.isfinite(pos).all(1)
@@ -192,12 +197,8 @@ class SimToSim:
 
     def zmp(self):
         """dbhl.task.zmp's ZmpResult of every world (p_csp, ZMP point, distance, valid)."""
-        from dbhl.task import zmp as zmp_lib
-
-        contacts = torch.as_tensor(np.stack([self._sensor("left_foot_contact"),
-                                             self._sensor("right_foot_contact")], 1))
-        soles = torch.as_tensor(np.stack([self._sensor("left_sole_pos"),
-                                          self._sensor("right_sole_pos")], 1))
+        contacts = torch.as_tensor(self._feet("foot_contact"))
+        soles = torch.as_tensor(self._feet("sole_pos"))
         contact = zmp_lib.foot_contact(contacts)
         force, torque = zmp_lib.ground_wrench(contacts)
         ground = torch.as_tensor(self._path_top(soles[..., 0].reshape(-1).numpy())).reshape(
@@ -205,11 +206,7 @@ class SimToSim:
         return zmp_lib.zmp_distance(force, torque, soles, contact, ground_z=ground)
 
     def ground_wrench(self, world: int) -> tuple[torch.Tensor, torch.Tensor]:
-        from dbhl.task import zmp as zmp_lib
-
-        contacts = torch.as_tensor(np.stack([self._sensor("left_foot_contact"),
-                                             self._sensor("right_foot_contact")], 1))
-        return zmp_lib.ground_wrench(contacts[world:world + 1])
+        return zmp_lib.ground_wrench(torch.as_tensor(self._feet("foot_contact")[world:world + 1]))
 
 
 def _check_gains(model: mujoco.MjModel, policy: OnnxPolicy) -> None:

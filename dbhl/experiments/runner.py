@@ -14,9 +14,10 @@ import numpy as np
 
 from dbhl.errors import DbhlError, check_range
 from dbhl.eval.evaluate import evaluate, push_test, write_outputs
-from dbhl.eval.report import plot_against_width, table1, write_json
+from dbhl.eval.report import plot_against_width, table1
 from dbhl.eval.settings import EvalConfig
 from dbhl.experiments.plan import Arm, experiment_arms, slug
+from dbhl.files import write_json
 
 DONE_FILE = "done.json"
 QUICK_LEARNER = {"num_steps_per_env": "4", "actor.hidden_dims": "16",
@@ -77,7 +78,7 @@ def run_experiment(cfg: ExperimentConfig, log: Callable[[str], None] = print
               "runs": {k: [str(p) for p in v] for k, v in run_dirs.items()},
               "outputs": {k: str(v) for k, v in outputs.items()},
               "seconds": time.perf_counter() - began}
-    write_json(result, cfg.out / "experiment.json")
+    write_json(cfg.out / "experiment.json", result)
     log(f"wrote {cfg.out / 'experiment.json'}, " + ", ".join(str(v) for v in outputs.values()))
     return result
 
@@ -115,8 +116,8 @@ def _train_stage(cfg: ExperimentConfig, arm: Arm, seed: int, prefix: str,
                                                     **arm.learner_overrides})
         run = TrainingRun(settings, run_dir)
     done = run.train(progress=True, export=True)
-    write_json({"iterations": done, "env_steps": int(run.runner.logger.tot_timesteps)},
-               run_dir / DONE_FILE)
+    write_json(run_dir / DONE_FILE, {"iterations": done,
+                                     "env_steps": int(run.runner.logger.tot_timesteps)})
     return run_dir
 
 

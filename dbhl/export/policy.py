@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 import torch
 
 from dbhl.errors import DbhlError
+from dbhl.files import atomic_path, write_json
 from dbhl.runtime.contract import (
     CONTRACT_FILE,
     INPUT_NAME,
@@ -63,7 +63,7 @@ def export_policy(actor: Any, env: Any, out_dir: str | os.PathLike, *,
                         f"{groups} has {expected}")
     onnx_path, json_path = out / ONNX_FILE, out / CONTRACT_FILE
     _write_onnx(module, contract, onnx_path)
-    _write_text(json_path, json.dumps(contract, indent=2) + "\n")
+    write_json(json_path, contract)
     return onnx_path, json_path
 
 
@@ -77,9 +77,7 @@ def _group_size(contract: dict[str, Any], group: str) -> int:
 def _write_onnx(module: torch.nn.Module, contract: dict[str, Any], path: Path) -> None:
     import onnx
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         # the TorchScript exporter: fast, and needs no onnxscript; torch 2.13 warns that it is
         # deprecated in favour of torch.export's (dynamo=True), which takes seconds per export
         with torch.no_grad(), warnings.catch_warnings():
@@ -92,15 +90,3 @@ def _write_onnx(module: torch.nn.Module, contract: dict[str, Any], path: Path) -
         entry = model.metadata_props.add()
         entry.key, entry.value = METADATA_KEY, json.dumps(contract, sort_keys=True)
         onnx.save(model, tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)

@@ -27,8 +27,10 @@ from pathlib import Path
 from typing import Any
 
 from dbhl.errors import DbhlError, check_choice, check_range
+from dbhl.files import write_json
 from dbhl.learner.checkpoint import resolve_checkpoint
 from dbhl.learner.config import VALUE_HEADS, LearnerConfig, default_learner_config
+from dbhl.learner.runner import VectorOnPolicyRunner, distributed_rank
 from dbhl.overrides import apply_overrides
 
 RUN_FORMAT = "dbhl-run/1"
@@ -104,13 +106,6 @@ def default_run_dir(task: str, root: str | os.PathLike = "runs") -> Path:
     return Path(root) / task / time.strftime("%Y-%m-%d_%H-%M-%S")
 
 
-def write_json(path: Path, data: Any) -> None:
-    """Atomic JSON write (temporary file + rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
-    os.replace(tmp, path)
-
-
 def read_run(run_dir: str | os.PathLike) -> TrainSettings:
     """The settings stored in a run directory's `run.json`."""
     path = Path(run_dir) / RUN_FILE
@@ -125,18 +120,12 @@ def read_run(run_dir: str | os.PathLike) -> TrainSettings:
         raise DbhlError(f"{path} is corrupt ({err})") from err
 
 
-def distributed_rank() -> tuple[int, int]:
-    """(global rank, world size) under torchrun (RANK / WORLD_SIZE), else (0, 1)."""
-    return int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
-
-
 class TrainingRun:
     """The env, the runner and the run directory of one training run."""
 
     def __init__(self, settings: TrainSettings, run_dir: str | os.PathLike, *,
                  checkpoint: Path | None = None, write: bool = True, verbose: bool = False
                  ) -> None:
-        from dbhl.learner.runner import VectorOnPolicyRunner
         from dbhl.task.env import DbhlEnv
 
         self.settings = settings

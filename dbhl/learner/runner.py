@@ -20,7 +20,6 @@ import io
 import os
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +36,11 @@ from dbhl.learner.checkpoint import (
     save_checkpoint,
 )
 from dbhl.learner.ppo import VectorPPO
+
+
+def distributed_rank() -> tuple[int, int]:
+    """(global rank, world size) under torchrun (RANK / WORLD_SIZE), else (0, 1)."""
+    return int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
 
 
 class VectorLogger(Logger):
@@ -90,7 +94,7 @@ class VectorOnPolicyRunner(OnPolicyRunner):
     def _configure_multi_gpu(self) -> None:
         """rsl-rl's torchrun setup (NCCL, one GPU per rank); on CPU ranks gloo instead, so the
         distributed path runs (and is tested) without GPUs."""
-        world = int(os.getenv("WORLD_SIZE", "1"))
+        rank, world = distributed_rank()
         if world <= 1 or str(self.device).startswith("cuda"):
             super()._configure_multi_gpu()
             return
@@ -98,7 +102,7 @@ class VectorOnPolicyRunner(OnPolicyRunner):
 
         self.gpu_world_size, self.is_distributed = world, True
         self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0"))
-        self.gpu_global_rank = int(os.getenv("RANK", "0"))
+        self.gpu_global_rank = rank
         self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank,
                                  "local_rank": self.gpu_local_rank, "world_size": world}
         if not dist.is_initialized():
@@ -107,7 +111,7 @@ class VectorOnPolicyRunner(OnPolicyRunner):
     # ------------------------------------------------------------------ training loop
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False, *,
               total_iterations: int | None = None, max_seconds: float | None = None,
-              progress: bool = False, on_iteration: Callable[[int], None] | None = None) -> int:
+              progress: bool = False) -> int:
         """Train until `total_iterations` are done (default: `num_learning_iterations` more),
         or `max_seconds` of wall time have passed. Returns the iterations completed in total.
         A checkpoint is written every `save_interval` iterations and at the end."""
@@ -138,8 +142,6 @@ class VectorOnPolicyRunner(OnPolicyRunner):
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix_str(self.progress_text(), refresh=False)
-                if on_iteration is not None:
-                    on_iteration(it)
                 if max_seconds is not None and time.monotonic() - began >= max_seconds:
                     break
         except KeyboardInterrupt:

@@ -33,15 +33,18 @@ REALWORLD = NarrowSection(
 )
 
 
-def _kind_track(kind: str, width: float) -> Terrain:
+def narrow_track(kind: str, width: float, *, slope: float = HARD_SLOPE,
+                 step_height: float = HARD_STEP_HEIGHT) -> Terrain:
+    """One tile of `kind` at `width`: 8 m of narrow path; `slope` applies to a slope, `step_height`
+    to stairs (0.30 m treads). The named tracks are these at the paper's hard setting."""
     return make_single(SubTerrainParams(
-        kind=kind, width=width, slope=HARD_SLOPE if kind == "slope" else 0.0,
-        step_height=HARD_STEP_HEIGHT if kind == "stairs" else 0.0, step_tread=HARD_STEP_TREAD,
+        kind=kind, width=width, slope=slope if kind == "slope" else 0.0,
+        step_height=step_height if kind == "stairs" else 0.0, step_tread=HARD_STEP_TREAD,
         narrow_length=NARROW_LENGTH))
 
 
 TRACKS: dict[str, Callable[[], Terrain]] = {
-    f"{kind}_{width:.2f}": partial(_kind_track, kind, width)
+    f"{kind}_{width:.2f}": partial(narrow_track, kind, width)
     for kind in ("flat", "slope", "stairs") for width in TRACK_WIDTHS
 }
 TRACKS["realworld"] = partial(make_single, REALWORLD)
