@@ -2,8 +2,13 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# DDS (the deploy extra): Debian's cyclonedds-dev, and a folder laid out as the binding's build
+# expects ($CYCLONEDDS_HOME/include, bin, lib)
+DDS_LIBDIR := /usr/lib/$(shell gcc -print-multiarch 2>/dev/null)
+DDS_HOME := $(VENV)/cyclonedds-home
+DDS_STAMP := $(VENV)/.deploy-installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean deploy-deps
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -11,10 +16,24 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+$(DDS_STAMP): $(STAMP)
+	@test -e $(DDS_LIBDIR)/libddsc.so || { echo "no $(DDS_LIBDIR)/libddsc.so: apt install cyclonedds-dev"; exit 1; }
+	mkdir -p $(DDS_HOME)
+	ln -sfn /usr/include $(DDS_HOME)/include
+	ln -sfn /usr/bin $(DDS_HOME)/bin
+	ln -sfn $(DDS_LIBDIR) $(DDS_HOME)/lib
+	CYCLONEDDS_HOME=$(abspath $(DDS_HOME)) $(PY) -m pip install -q -e '.[dev,deploy]'
+	touch $(DDS_STAMP)
+
+deploy-deps: $(DDS_STAMP)
+
 demo: $(STAMP)
 	$(VENV)/bin/dbhl demo --out out/demo
 
+# The DDS tests run where Debian's libddsc is installed and skip elsewhere (CI requires them).
 test: $(STAMP)
+	@if [ -e $(DDS_LIBDIR)/libddsc.so ]; then $(MAKE) --no-print-directory $(DDS_STAMP); \
+	else echo "note: no libddsc (apt install cyclonedds-dev): the DDS tests skip"; fi
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/pytest
 

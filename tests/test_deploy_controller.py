@@ -87,3 +87,38 @@ def test_select_ends_in_damping_and_a_foreign_contract_is_refused(tmp_path):
     (tmp_path / "policy.json").write_text(json.dumps(contract))
     with pytest.raises(DbhlError):
         Controller(OnnxPolicy(tmp_path))
+
+
+def _to_policy_phase(ctl: Controller, q: np.ndarray) -> float:
+    ctl.cycle(_state(1, q), 0.0)
+    ctl.cycle(_state(2, q, ("start",)), DT)
+    ctl.cycle(_state(3, q), DT + 2.01)
+    ctl.cycle(_state(4, q, ("A",)), DT + 2.03)
+    assert ctl.phase is Phase.POLICY
+    return DT + 2.03
+
+
+def test_a_stuck_tick_is_stale():
+    """A robot process that hangs but keeps a frozen LowState coming: same tick -> watchdog."""
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy, DeployConfig(command=(0.0, 0.0, 0.0), watchdog_s=0.1))
+    t = _to_policy_phase(ctl, policy.default)
+    frozen = _state(4, policy.default)
+    for k in range(1, 10):
+        ctl.cycle(frozen, t + k * DT)
+    assert ctl.phase is Phase.DAMPING and ctl.damping_reason == "watchdog"
+
+
+def test_policy_targets_stay_within_the_range_widened_by_the_effort_reach():
+    """A target past a joint's stop is clipped to range + effort/kp: at the stop the motor pushes
+    with at most its effort limit, never more."""
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy, DeployConfig(command=(0.0, 0.0, 0.0)))
+    t = _to_policy_phase(ctl, policy.default)
+    ctl._policy_targets = lambda s: policy.default + 10.0  # a policy gone wild
+    cmd = ctl.cycle(_state(5, policy.default), t + DT)
+    targets = np.array([m.q for m in cmd.motor_cmd[:ctl.n]])
+    np.testing.assert_allclose(targets, np.minimum(ctl.hi, policy.default + ctl.reach))
+    hi_range = ctl.hi - ctl.reach
+    at_stop = policy.kp * (targets - np.maximum(hi_range, policy.default))
+    assert np.all(at_stop <= policy.effort_limit + 1e-6)

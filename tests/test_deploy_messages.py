@@ -58,10 +58,10 @@ def test_lowcmd_round_trip_and_crc():
     assert back.motor_cmd[3].q == pytest.approx(0.3) and back.crc == cmd.crc
     words = np.frombuffer(raw, dtype="<u4")
     assert cmd.crc == mpeg2_bitwise(words[:-1].astype(">u4").tobytes())
-    assert cmd.crc_ok(raw)
+    assert back.crc_ok()
     bad = bytearray(raw)
     bad[20] ^= 1
-    assert not cmd.crc_ok(bytes(bad))
+    assert not LowCmd.unpack(bytes(bad)).crc_ok()
     with pytest.raises(DbhlError, match="1004"):
         LowCmd.unpack(raw[:-1])
 
@@ -76,6 +76,24 @@ def test_lowstate_round_trip():
     assert back.quaternion == pytest.approx((0.9, 0.1, 0.0, 0.0))
     assert back.motor_state[12].q == pytest.approx(0.2)
     assert parse_remote(back.wireless_remote).buttons == {"A"}
+    assert back.crc_ok() and back.pack() == raw
+
+
+def test_lowstate_crc_covers_every_field():
+    """A robot fills fields dbhl never reads (temperatures, voltages, version): the CRC check
+    must cover them, so they round-trip and a change in one breaks the CRC."""
+    st = LowState(tick=7, version=(3, 1), imu_temperature=41, reserve=(1, 2, 3, 4))
+    st.motor_state[0] = MotorState(q=0.1, temperature=(35, 40), vol=48.5, sensor=(9, 10),
+                                   motorstate=2, reserve=(5, 6, 7, 8))
+    raw = st.pack()
+    words = np.frombuffer(raw, dtype="<u4")
+    assert st.crc == mpeg2_bitwise(words[:-1].astype(">u4").tobytes())
+    back = LowState.unpack(raw)
+    assert back.motor_state[0].temperature == (35, 40) and back.version == (3, 1)
+    assert back.motor_state[0].vol == pytest.approx(48.5) and back.reserve == (1, 2, 3, 4)
+    assert back.crc_ok()
+    back.motor_state[0].temperature = (36, 40)
+    assert not back.crc_ok()
 
 
 def test_remote_buttons_and_sticks():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dbhl.cli import commands, demo, evaluate, experiment, train
+from dbhl.cli import commands, demo, deploy, evaluate, experiment, train
 from dbhl.errors import DbhlError
 
 
@@ -70,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_parsers(sub)
     evaluate.add_parser(sub)
     experiment.add_parser(sub)
+    deploy.add_parsers(sub)
     return p
 
 

@@ -37,9 +37,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.set_defaults(func=train, accepts_overrides=True)
 
     c = sub.add_parser("plot", help="training curves of a run (reward, episode length, terrain "
-                       "level, per-term rewards, values) as a PNG")
-    c.add_argument("run", metavar="RUN_DIR")
-    c.add_argument("--out", default=None, help="default: RUN_DIR/curves.png")
+                       "level, per-term rewards, values), or a `dbhl deploy` cycle log, as a PNG")
+    c.add_argument("run", metavar="RUN_DIR_OR_DEPLOY_LOG")
+    c.add_argument("--out", default=None,
+                   help="default: RUN_DIR/curves.png, or the log's name with .png")
     c.set_defaults(func=plot)
 
     e = sub.add_parser("export", help="write policy.onnx + policy.json from a run or checkpoint")
@@ -113,10 +114,16 @@ def export(args: argparse.Namespace) -> int:
 
 
 def plot(args: argparse.Namespace) -> int:
+    from dbhl.deploy.cycle_log import is_cycle_log, plot_cycle_log
     from dbhl.learner.curves import plot_curves
 
+    if is_cycle_log(args.run):
+        path = plot_cycle_log(args.run, args.out or Path(args.run).with_suffix(".png"))
+        print(f"wrote {path}")
+        return 0
     if not Path(args.run, "config.json").is_file():
-        raise DbhlError(f"{args.run!r} is not a dbhl run directory (no config.json)")
+        raise DbhlError(f"{args.run!r} is not a dbhl run directory (no config.json) nor a "
+                       "deployment log")
     path = plot_curves(args.run, args.out or Path(args.run) / "curves.png")
     print(f"wrote {path}")
     return 0

@@ -12,8 +12,15 @@ Phases (Unitree's deploy_real sequence, plus a watchdog and limit clamps):
     DAMPING      kp = 0, kd = damping_kd: after select, a stale LowState (watchdog), a stop
 
 Every command: mode_machine copied from the last LowState, motor mode 1 on the robot's motors,
-targets clamped to the joint ranges and to where |kp (q_target − q)| stays within the effort
-limit, wrists (and joints a legs-only policy does not drive) at their default angle.
+targets clamped to where |kp (q_target − q)| stays within the effort limit and to the joint
+range widened by that same reach (effort / kp: at its stop a motor pushes at most its effort
+limit into it), wrists (and joints a legs-only policy does not drive) at their default angle.
+
+Why not the bare range: the shipped policy presses its ankles against their pitch limits
+(targets past the range in ~40 % of its cycles), as training let it (the simulator limits the
+force, not the target). Clipping targets at the range removes that torque, which the policy
+never saw: on the simulated robot it then falls within 7 s, and stands with the widened range
+(tests/test_deploy_sim.py).
 """
 
 from __future__ import annotations
@@ -68,20 +75,26 @@ class Controller:
         self.policy = policy
         figs = load_figures(cfg.robot)
         self.n = len(policy.motor_names)
-        self.lo = np.array([figs.joint(j).range[0] for j in policy.motor_names])
-        self.hi = np.array([figs.joint(j).range[1] for j in policy.motor_names])
+        self.reach = policy.effort_limit / np.maximum(policy.kp, 1e-6)  # effort-limited offset
+        self.lo = np.array([figs.joint(j).range[0] for j in policy.motor_names]) - self.reach
+        self.hi = np.array([figs.joint(j).range[1] for j in policy.motor_names]) + self.reach
         self.observer = policy.observer(1)
         self.phase = Phase.WAIT
+        self.damping_reason: str | None = None  # "select", "watchdog" or "stop"
         self.last_state: LowState | None = None
         self.last_state_time = -np.inf
         self.phase_start = 0.0
         self.move_from = np.zeros(self.n)
         self.last_action = np.zeros((1, policy.num_actions))
-        self.log: list[dict] = []
+        # what the last cycle computed, for the cycle log (obs/action only in the policy phase)
+        self.last_obs: np.ndarray | None = None
+        self.last_velocity_command: np.ndarray | None = None
 
     # ------------------------------------------------------------------ one cycle
     def cycle(self, state: LowState | None, now: float) -> LowCmd:
-        if state is not None and state.tick != 0:
+        fresh = state is not None and state.tick != 0 and (
+            self.last_state is None or state.tick != self.last_state.tick)  # a stuck tick is stale
+        if fresh:
             self.last_state, self.last_state_time = state, now
         stale = now - self.last_state_time > self.cfg.watchdog_s
         s = self.last_state
@@ -91,9 +104,9 @@ class Controller:
         if self.phase is Phase.WAIT:
             self._enter(Phase.ZERO_TORQUE, now)
         if stale and self.phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY):
-            self._enter(Phase.DAMPING, now)  # the watchdog
+            self._enter(Phase.DAMPING, now, "watchdog")
         elif "select" in buttons and self.phase is not Phase.DAMPING:
-            self._enter(Phase.DAMPING, now)
+            self._enter(Phase.DAMPING, now, "select")
         elif self.phase is Phase.ZERO_TORQUE and "start" in buttons:
             self.move_from = self._q(s)
             self._enter(Phase.MOVE, now)
@@ -107,11 +120,14 @@ class Controller:
 
     def stop(self, now: float) -> LowCmd:
         """Ctrl-C or an error: damping, whatever the phase."""
-        self._enter(Phase.DAMPING, now)
+        if self.phase is not Phase.DAMPING:
+            self._enter(Phase.DAMPING, now, "stop")
         return self._command(self.last_state, Phase.DAMPING, now)
 
-    def _enter(self, phase: Phase, now: float) -> None:
+    def _enter(self, phase: Phase, now: float, reason: str | None = None) -> None:
         self.phase, self.phase_start = phase, now
+        if phase is Phase.DAMPING:
+            self.damping_reason = reason
 
     # ------------------------------------------------------------------ commands
     def _q(self, s: LowState) -> np.ndarray:
@@ -129,13 +145,16 @@ class Controller:
         q, dq = self._q(s)[None], self._dq(s)[None]
         quat = np.array(s.quaternion, dtype=np.float64)[None]
         gyro = np.array(s.gyroscope, dtype=np.float64)[None]
-        obs = self.observer.observe(q, dq, quat, gyro, self.velocity_command(s)[None],
+        self.last_velocity_command = self.velocity_command(s)
+        obs = self.observer.observe(q, dq, quat, gyro, self.last_velocity_command[None],
                                     self.last_action)
+        self.last_obs = obs[0]
         self.last_action = self.policy.act(obs).astype(np.float64)
         return self.policy.targets(self.last_action)[0]
 
     def _command(self, s: LowState | None, phase: Phase, now: float) -> LowCmd:
         p = self.policy
+        self.last_obs = self.last_velocity_command = None
         kp, kd = p.kp.copy(), p.kd.copy()
         target = p.default.copy()
         if phase in (Phase.WAIT, Phase.DAMPING):
@@ -150,12 +169,9 @@ class Controller:
         target = np.clip(target, self.lo, self.hi)
         if s is not None and phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY):
             q = self._q(s)
-            reach = p.effort_limit / np.maximum(kp, 1e-6)  # |kp (target - q)| <= effort limit
-            target = np.clip(target, q - reach, q + reach)
+            target = np.clip(target, q - self.reach, q + self.reach)  # |kp (t - q)| <= effort
         cmd = LowCmd(mode_pr=0, mode_machine=s.mode_machine if s is not None else 0)
         for i in range(self.n):
             cmd.motor_cmd[i] = MotorCmd(mode=1, q=float(target[i]), kp=float(kp[i]),
                                         kd=float(kd[i]))
-        self.log.append({"t": now, "phase": phase.value, "target": target.copy(),
-                         "tick": s.tick if s is not None else 0})
         return cmd

@@ -1,0 +1,188 @@
+"""DDS: our CDR encoding against the cyclonedds binding's own serializer, the command-line errors,
+and the end-to-end run: `dbhl sim-robot` and `dbhl deploy` as separate processes on domain 1
+over `lo`.
+
+These need the `deploy` extra (cyclonedds 0.10.x on Debian's libddsc); without it they skip,
+unless DBHL_REQUIRE_DDS=1 (CI sets it), where they fail.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dbhl.cli.demo import SHIPPED
+from dbhl.cli.main import main
+from dbhl.deploy.cdr import cdr_format, decode_state, encode_state
+from dbhl.deploy.cycle_log import period_stats, read_cycle_log
+from dbhl.deploy.messages import LOW_STATE, LowCmd, LowState, MotorCmd, MotorState, make_remote
+
+try:
+    import cyclonedds.domain  # noqa: F401
+
+    HAVE_DDS = True
+except ImportError:
+    HAVE_DDS = False
+needs_dds = pytest.mark.skipif(not HAVE_DDS and os.environ.get("DBHL_REQUIRE_DDS") != "1",
+                               reason="cyclonedds is not installed (`make deploy-deps`)")
+DOMAIN = "1"
+
+
+def _random_state(rng: np.random.Generator) -> LowState:
+    st = LowState(mode_machine=6, tick=int(rng.integers(1, 2**31)), version=(1, 2),
+                  imu_temperature=-3, quaternion=tuple(rng.normal(size=4)),
+                  gyroscope=tuple(rng.normal(size=3)), accelerometer=tuple(rng.normal(size=3)),
+                  rpy=tuple(rng.normal(size=3)),
+                  wireless_remote=make_remote(("A", "L2"), lx=0.1, ly=-0.7))
+    st.motor_state = [MotorState(1, *rng.normal(size=4), tuple(rng.integers(-99, 99, 2)),
+                                 float(rng.normal()), tuple(rng.integers(0, 9, 2)), 3,
+                                 tuple(rng.integers(0, 9, 4))) for _ in range(35)]
+    st.pack()
+    return st
+
+
+def test_cdr_layout_by_hand():
+    """Plain CDR of LowState_: the IMU ends at byte 70 (no C padding after its int16), so motor
+    0's mode is at 70 and its q at 72 (aligned); each motor is 56 bytes from its q on, so motor
+    1's mode is at 124 and its q at 128; 2,088 bytes in all."""
+    assert struct.calcsize("<" + cdr_format(LOW_STATE)) == 2088
+    st = LowState(tick=9)
+    st.motor_state[1] = MotorState(mode=1, q=1.5)
+    data = encode_state(st)
+    assert data[:4] == b"\x00\x01\x00\x00" and len(data) == 4 + 2088
+    assert struct.unpack_from("<f", data, 4 + 72 + 56)[0] == 1.5
+    assert data[4 + 124] == 1  # motor 1's mode, right after motor 0's last field
+    assert decode_state(data).motor_state[1].q == 1.5
+
+
+@needs_dds
+def test_cdr_equals_the_bindings_serializer():
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.idl._support import Endianness
+
+    from dbhl.deploy.idl import LowCmd_, LowState_, cmd_to_idl, state_to_idl
+
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        msg = state_to_idl(_random_state(rng))
+        generic = IdlStruct.serialize(msg)
+        assert msg.serialize() == generic
+        assert LowState_.deserialize(generic) == LowState_.__idl__.deserialize(generic)
+        big = IdlStruct.serialize(msg, endianness=Endianness.Big)
+        assert LowState_.deserialize(big) == LowState_.__idl__.deserialize(big)
+        cmd = LowCmd(mode_machine=6, motor_cmd=[MotorCmd(1, *rng.normal(size=5), 7)
+                                                for _ in range(35)])
+        cmd.pack()
+        c = cmd_to_idl(cmd)
+        assert c.serialize() == IdlStruct.serialize(c)
+        assert LowCmd_.deserialize(c.serialize()) == LowCmd_.__idl__.deserialize(
+            IdlStruct.serialize(c))
+
+
+def test_without_dds_deploy_names_what_to_install(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "cyclonedds", None)  # import cyclonedds -> ImportError
+    monkeypatch.setitem(sys.modules, "cyclonedds.domain", None)
+    for argv in (["deploy", "--policy", str(SHIPPED), "--interface", "lo"], ["sim-robot"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "apt install cyclonedds-dev" in err and len(err.splitlines()) == 1
+
+
+@needs_dds
+def test_unknown_interface_and_no_lowstate(capsys):
+    assert main(["deploy", "--policy", str(SHIPPED), "--interface", "nope0"]) == 2
+    assert "unknown network interface 'nope0'" in capsys.readouterr().err
+    from dbhl.deploy.dds import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsLink
+    from dbhl.deploy.idl import LowCmd_, LowState_, cmd_from_idl
+
+    listener = DdsLink(int(DOMAIN), "lo", send_topic=LOWSTATE_TOPIC, send_type=LowState_,
+                       recv_topic=LOWCMD_TOPIC, recv_type=LowCmd_, depth=256)
+    proc = subprocess.run([sys.executable, "-m", "dbhl", "deploy", "--policy", str(SHIPPED),
+                           "--interface", "lo", "--domain", DOMAIN, "--wait", "1"],
+                          capture_output=True, text=True, timeout=60)
+    cmds = [cmd_from_idl(m) for m in listener.receive()]
+    listener.close()
+    assert proc.returncode == 2
+    assert "no LowState on rt/lowstate" in proc.stderr.strip().splitlines()[-1]
+    # never without a command: damping (kp 0, kd 8) all along, each with a valid CRC
+    assert len(cmds) >= 20
+    assert all(c.crc_ok() and c.motor_cmd[0].kp == 0 and c.motor_cmd[0].kd == 8 for c in cmds)
+
+
+def _wait_for(path: Path, ok, timeout: float) -> dict:
+    end = time.monotonic() + timeout
+    stats: dict = {}
+    while time.monotonic() < end:
+        if path.is_file():
+            try:
+                stats = json.loads(path.read_text())
+            except json.JSONDecodeError:
+                stats = {}
+            if stats and ok(stats):
+                return stats
+        time.sleep(0.2)
+    raise AssertionError(f"timed out; last stats {stats}")
+
+
+@needs_dds
+def test_end_to_end_sim_robot_and_deploy_over_loopback(tmp_path):
+    """The scripted remote walks the safety sequence (start at 1 s, A + release at 4 s, the
+    left stick forward at 4.5 s: 0.5 m/s); the shipped policy runs 10 s on planar ground; then
+    the robot process is killed and the controller's watchdog must damp.
+
+    The shipped policy balances but does not walk (docs/results.md), so the test requires no
+    fall, not forward progress; it prints the x-displacement."""
+    stats_path, log_path = tmp_path / "robot.json", tmp_path / "deploy.jsonl"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    robot = subprocess.Popen([sys.executable, "-m", "dbhl", "sim-robot", "--domain", DOMAIN,
+                              "--interface", "lo", "--stats", str(stats_path)], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deploy = subprocess.Popen([sys.executable, "-m", "dbhl", "deploy", "--policy", str(SHIPPED),
+                               "--interface", "lo", "--domain", DOMAIN, "--log", str(log_path),
+                               "--watchdog", "0.1"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        walked = _wait_for(stats_path, lambda s: s["walk_time_s"] >= 10.0 or s["fell"], 90)
+        robot.kill()  # a crash: no goodbye
+        robot.wait(10)
+        time.sleep(1.0)
+        deploy.send_signal(signal.SIGINT)
+        out, err = deploy.communicate(timeout=20)
+    finally:
+        for p in (robot, deploy):
+            if p.poll() is None:
+                p.kill()
+    print(f"sim-robot: {walked}")
+    assert deploy.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    print(f"deploy: {summary}")
+    assert not walked["fell"] and walked["walk_time_s"] >= 10.0
+    assert walked["crc_failures"] == 0 and walked["commands_applied"] > 500
+    assert walked["state_rate_hz"] >= 200 and walked["real_time_factor"] > 0.95
+    assert walked["min_pelvis_height_after_release"] > 0.8
+
+    header, cycles = read_cycle_log(log_path)
+    phases = list(dict.fromkeys(c["phase"] for c in cycles))
+    assert [p for p in phases if p != "wait"] == ["zero_torque", "move", "hold", "policy",
+                                                  "damping"]
+    assert summary["damping_reason"] == "watchdog"
+    policy = [c for c in cycles if c["phase"] == "policy"]
+    vx = [c["velocity_command"][0] for c in policy]
+    assert max(vx) == pytest.approx(0.5)  # the left stick, through [ly, -lx, -rx] x 0.5
+    timing = period_stats(policy, header["control_dt"])
+    print(f"control period over {len(policy)} policy cycles: {timing}")
+    assert timing["p99_ms"] <= 1.1 * timing["nominal_ms"]
+    # the watchdog: damping within its timeout (+ one cycle to notice) of the last fresh state
+    last_fresh = max(c["t"] for c in cycles if c["fresh"])
+    first_damping = min(c["t"] for c in cycles if c["phase"] == "damping")
+    assert first_damping - last_fresh <= header["watchdog_s"] + 1.5 * header["control_dt"]
+    assert all(c["kp"][0] == 0 for c in cycles if c["phase"] == "damping")
