@@ -41,3 +41,16 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 
 def write_json(path: str | os.PathLike, data: Any) -> Path:
     return write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+def save_figure(fig: Any, path: str | os.PathLike, *, dpi: int = 110) -> Path:
+    """A matplotlib figure written whole (format from the suffix), then closed."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    if fig.get_layout_engine() is None:  # a figure made with constrained layout keeps it
+        fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    return path

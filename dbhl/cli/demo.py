@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from dbhl.errors import DbhlError
+from dbhl.files import save_figure
 
 SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "dbhl-cpu"
 DEMO_TRACKS = ("realworld", "flat_0.35")
@@ -133,9 +134,7 @@ def _plots(reports: dict, out: Path) -> list[str]:
         ax.set_ylim(0, 1.2)
         ax.set_title(track)
         ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    fig.savefig(out / "tracks.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "tracks.png")
     return ["![success and MXD per track](tracks.png)", ""]
 
 

@@ -73,9 +73,9 @@ def deploy(args: argparse.Namespace) -> int:
         if getattr(args, name) <= 0:
             raise DbhlError(f"--{name} {getattr(args, name)} is out of range; allowed: > 0")
     policy = OnnxPolicy(args.policy)
-    controller = Controller(policy, DeployConfig(
-        watchdog_s=args.watchdog, command=tuple(args.velocity_command) if args.velocity_command else None,
-        stick_scale=tuple(args.stick_scale)))
+    fixed = tuple(args.velocity_command) if args.velocity_command else None
+    controller = Controller(policy, DeployConfig(watchdog_s=args.watchdog, command=fixed,
+                                                 stick_scale=tuple(args.stick_scale)))
     transport, close = dds_transport(args.domain, args.interface)
     try:
         stats = run_loop(controller, transport, LoopConfig(

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from dbhl.errors import DbhlError
+from dbhl.files import save_figure
 
 LOG_FORMAT = "dbhl-deploy-log/1"
 
@@ -120,9 +121,4 @@ def plot_cycle_log(path: str | os.PathLike, out: str | os.PathLike) -> Path:
     ax[3].set_xlabel("s")
     if joints:
         ax[3].legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -43,17 +43,6 @@ class LowCmd_(IdlStruct, typename=PREFIX + "LowCmd_"):
     reserve: array[uint32, 4]
     crc: uint32
 
-    def serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
-        if buffer is None and endianness is None and not use_version_2:
-            return cdr.encode_cmd(cmd_from_idl(self))
-        return super().serialize(buffer, endianness, use_version_2)
-
-    @classmethod
-    def deserialize(cls, data: bytes, has_header: bool = True, use_version_2=None):
-        if has_header and not use_version_2 and cdr.is_plain_cdr(data):
-            return cmd_to_idl(cdr.decode_cmd(data))
-        return super().deserialize(data, has_header=has_header, use_version_2=use_version_2)
-
 
 @dataclass
 @annotate.final
@@ -96,17 +85,6 @@ class LowState_(IdlStruct, typename=PREFIX + "LowState_"):
     reserve: array[uint32, 4]
     crc: uint32
 
-    def serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
-        if buffer is None and endianness is None and not use_version_2:
-            return cdr.encode_state(state_from_idl(self))
-        return super().serialize(buffer, endianness, use_version_2)
-
-    @classmethod
-    def deserialize(cls, data: bytes, has_header: bool = True, use_version_2=None):
-        if has_header and not use_version_2 and cdr.is_plain_cdr(data):
-            return state_to_idl(cdr.decode_state(data))
-        return super().deserialize(data, has_header=has_header, use_version_2=use_version_2)
-
 
 # ---------------------------------------------------------------- conversions
 def cmd_to_idl(cmd: LowCmd) -> LowCmd_:
@@ -138,3 +116,28 @@ def state_from_idl(msg: LowState_) -> LowState:
                     tuple(imu.gyroscope), tuple(imu.accelerometer), tuple(imu.rpy), motors,
                     bytes(msg.wireless_remote), msg.crc, version=tuple(msg.version),
                     imu_temperature=imu.temperature, reserve=tuple(msg.reserve))
+
+
+def _plain_cdr_fast_path(cls: type, to_wire, from_wire) -> None:
+    """Give an IDL class `dbhl.deploy.cdr`'s (de)serializer for plain CDR, what the writer and
+    reader ask for; any other encoding keeps the binding's generic path. (Installed after the
+    class is made: a mixin base would be taken for an IDL base struct.)"""
+    generic_serialize, generic_deserialize = cls.serialize, cls.deserialize
+
+    def serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
+        if buffer is None and endianness is None and not use_version_2:
+            return to_wire(self)
+        return generic_serialize(self, buffer, endianness, use_version_2)
+
+    def deserialize(klass, data: bytes, has_header: bool = True, use_version_2=None):
+        if has_header and not use_version_2 and cdr.is_plain_cdr(data):
+            return from_wire(data)
+        return generic_deserialize(data, has_header=has_header, use_version_2=use_version_2)
+
+    cls.serialize, cls.deserialize = serialize, classmethod(deserialize)
+
+
+_plain_cdr_fast_path(LowCmd_, lambda msg: cdr.encode_cmd(cmd_from_idl(msg)),
+                     lambda data: cmd_to_idl(cdr.decode_cmd(data)))
+_plain_cdr_fast_path(LowState_, lambda msg: cdr.encode_state(state_from_idl(msg)),
+                     lambda data: state_to_idl(cdr.decode_state(data)))

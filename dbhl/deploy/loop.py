@@ -26,6 +26,9 @@ from dbhl.deploy.cycle_log import CycleLog
 from dbhl.deploy.messages import LowCmd, LowState
 from dbhl.errors import DbhlError
 
+FINE_S = 0.002  # the last 2 ms before a deadline are slept in short slices
+SLICE_S = 0.0002
+
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -85,7 +88,7 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
         stats["cycles"] += 1
         if log is not None:
             log.write(_record(controller, cmd, state, now, start - (last_start or start),
-                              clock() - start))
+                              clock() - start, start - (t0 + k * period)))
         last_start = start
 
     try:
@@ -120,7 +123,7 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
                 k += skip
                 stats["skipped"] += skip
                 deadline = t0 + k * period
-            sleep(max(0.0, deadline - clock()))
+            _wait_until(deadline, clock, sleep)
     except BaseException:
         _damp(controller, transport, cfg, t0, clock, sleep)
         raise
@@ -130,6 +133,18 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
             log.close()
     stats["damping_reason"] = controller.damping_reason
     return stats
+
+
+def _wait_until(deadline: float, clock: Callable[[], float],
+                sleep: Callable[[float], None]) -> None:
+    """Sleep to FINE_S before the deadline, then in slices of at most SLICE_S: a plain sleep
+    wakes up to a few ms late on a busy machine (measured on the 2-core VM: p99 period 21.6 ms
+    for 20 ms with one sleep per cycle)."""
+    remaining = deadline - clock()
+    if remaining > FINE_S:
+        sleep(remaining - FINE_S)
+    while (remaining := deadline - clock()) > 0:
+        sleep(min(remaining, SLICE_S))
 
 
 def _damp(controller: Controller, transport: Transport, cfg: LoopConfig, t0: float,
@@ -156,10 +171,10 @@ def _header(controller: Controller, cfg: LoopConfig) -> dict[str, Any]:
 
 
 def _record(controller: Controller, cmd: LowCmd, state: LowState | None, now: float,
-            period_s: float, compute_s: float) -> dict[str, Any]:
+            period_s: float, compute_s: float, late_s: float) -> dict[str, Any]:
     n, s = controller.n, controller.last_state
     rec: dict[str, Any] = {
-        "t": now, "period_s": period_s, "compute_s": compute_s,
+        "t": now, "period_s": period_s, "compute_s": compute_s, "late_s": late_s,
         "phase": controller.phase.value, "fresh": state is not None,
         "tick": s.tick if s is not None else 0,
         "state_age_s": now - controller.last_state_time if s is not None else None,

@@ -13,7 +13,7 @@ from dbhl.eval.metrics import summarize
 from dbhl.eval.report import plot_against_width, table1, width_key
 from dbhl.eval.rollout import SimToSim, random_pushes, single_push
 from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, sim_settings
-from dbhl.files import write_json
+from dbhl.files import save_figure, write_json
 from dbhl.runtime.policy import OnnxPolicy
 from dbhl.terrain.terrain import Terrain
 from dbhl.terrain.tracks import make_track, narrow_track
@@ -135,9 +135,7 @@ def _plot_push(traces: dict, path: Path, at_s: float) -> None:
     ax.set_title(f"lateral push Δv_y at t = {at_s:.1f} s")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _policy_name(path: str, taken: dict) -> str:

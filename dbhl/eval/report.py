@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
+from dbhl.files import save_figure
+
 TERRAIN_TITLES = {"flat": "Flat (push 0.6 m/s)", "slope": "Slope (0.2)",
                   "stairs": "Stairs (0.08 m)", "realworld": "Real-world track"}
 
@@ -66,11 +68,6 @@ def plot_against_width(results: Mapping[str, Mapping], path: str | Path,
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 

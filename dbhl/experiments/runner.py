@@ -17,7 +17,7 @@ from dbhl.eval.evaluate import evaluate, push_test, write_outputs
 from dbhl.eval.report import plot_against_width, table1
 from dbhl.eval.settings import EvalConfig
 from dbhl.experiments.plan import Arm, experiment_arms, slug
-from dbhl.files import write_json
+from dbhl.files import save_figure, write_json
 
 DONE_FILE = "done.json"
 QUICK_LEARNER = {"num_steps_per_env": "4", "actor.hidden_dims": "16",
@@ -188,10 +188,7 @@ def plot_terrain_levels(run_dirs: dict[str, list[Path]], path: Path) -> Path:
     ax.set_ylabel("mean terrain level")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def scalar_curve(run_dir: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
@@ -233,10 +230,7 @@ def plot_against_noise(summary: dict, path: Path) -> Path:
     ax.set_xlabel("action noise sigma_AN")
     ax.set_ylabel("mean success rate")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 __all__ = ["ExperimentConfig", "aggregate", "quick_config", "run_experiment"]

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from dbhl.errors import DbhlError
+from dbhl.files import save_figure
 
 PANELS = (
     ("Train/mean_reward", "mean episode reward"),
@@ -77,9 +78,4 @@ def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
     for ax in axes.flat:
         ax.set_xlabel("env steps", fontsize=8)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)

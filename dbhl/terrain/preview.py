@@ -20,6 +20,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 
+from dbhl.files import save_figure
 from dbhl.terrain.queries import TerrainQueries  # noqa: E402
 from dbhl.terrain.terrain import Terrain  # noqa: E402
 
@@ -162,6 +163,4 @@ def draw_preview(terrain: Terrain, out_png: str | Path, title: str | None = None
     single = terrain.num_rows * terrain.num_cols == 1
     name = title or ("terrain" if single else "curriculum grid")
     fig = (_draw_single if single else _draw_grid)(terrain, q, norm, name)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import torch
 
+from dbhl.files import save_figure
 from dbhl.viz.camera import FollowView, follow, follow_camera
 from dbhl.viz.overlay import ZML_HEIGHT, Markers
 from dbhl.viz.sinks import make_renderer, render_frame
@@ -73,7 +74,4 @@ def _save_strip(frames: list[np.ndarray], labels: list[str], path: str | Path) -
         ax.imshow(frame)
         ax.set_title(label, fontsize=9)
         ax.axis("off")
-    fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
