@@ -35,6 +35,7 @@ except ImportError:
 needs_dds = pytest.mark.skipif(not HAVE_DDS and os.environ.get("DBHL_REQUIRE_DDS") != "1",
                                reason="cyclonedds is not installed (`make deploy-deps`)")
 DOMAIN = "1"
+TRACK = "flat_0.30"  # the 30 cm walkway of the paper's Table I
 
 
 def _random_state(rng: np.random.Generator) -> LowState:
@@ -136,37 +137,44 @@ def _wait_for(path: Path, ok, timeout: float) -> dict:
 @needs_dds
 def test_end_to_end_sim_robot_and_deploy_over_loopback(tmp_path):
     """The scripted remote walks the safety sequence (start at 1 s, A + release at 4 s, the
-    left stick forward at 4.5 s: 0.5 m/s); the shipped policy runs 10 s on planar ground; then
-    the robot process is killed and the controller's watchdog must damp.
+    left stick forward at 4.5 s: 0.5 m/s); the shipped policy runs 10 s on the 0.30 m walkway;
+    then the robot process is killed and the controller's watchdog must damp.
 
     The shipped policy balances but does not walk (docs/results.md), so the test requires no
     fall, not forward progress; it prints the x-displacement."""
     stats_path, log_path = tmp_path / "robot.json", tmp_path / "deploy.jsonl"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    robot = subprocess.Popen([sys.executable, "-m", "dbhl", "sim-robot", "--domain", DOMAIN,
-                              "--interface", "lo", "--stats", str(stats_path)], env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deploy = subprocess.Popen([sys.executable, "-m", "dbhl", "deploy", "--policy", str(SHIPPED),
-                               "--interface", "lo", "--domain", DOMAIN, "--log", str(log_path),
-                               "--watchdog", "0.1"], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        walked = _wait_for(stats_path, lambda s: s["walk_time_s"] >= 10.0 or s["fell"], 90)
-        robot.kill()  # a crash: no goodbye
-        robot.wait(10)
-        time.sleep(1.0)
-        deploy.send_signal(signal.SIGINT)
-        out, err = deploy.communicate(timeout=20)
-    finally:
-        for p in (robot, deploy):
-            if p.poll() is None:
-                p.kill()
+    # outputs to files, not pipes: a full pipe would stall a real-time loop
+    with open(tmp_path / "robot.out", "w") as robot_out, \
+            open(tmp_path / "deploy.out", "w") as deploy_out:
+        robot = subprocess.Popen([sys.executable, "-m", "dbhl", "sim-robot", "--track", TRACK,
+                                  "--domain", DOMAIN, "--interface", "lo", "--stats",
+                                  str(stats_path), "--realtime"], env=env, stdout=robot_out,
+                                 stderr=subprocess.STDOUT)
+        deploy = subprocess.Popen([sys.executable, "-m", "dbhl", "deploy", "--policy",
+                                   str(SHIPPED), "--interface", "lo", "--domain", DOMAIN,
+                                   "--log", str(log_path), "--watchdog", "0.1", "--realtime"],
+                                  env=env,
+                                  stdout=deploy_out, stderr=subprocess.STDOUT)
+        try:
+            walked = _wait_for(stats_path, lambda s: s["walk_time_s"] >= 10.0 or s["fell"], 90)
+            robot.kill()  # a crash: no goodbye
+            robot.wait(10)
+            time.sleep(1.0)
+            deploy.send_signal(signal.SIGINT)
+            deploy.wait(20)
+        finally:
+            for p in (robot, deploy):
+                if p.poll() is None:
+                    p.kill()
     print(f"sim-robot: {walked}")
-    assert deploy.returncode == 0, err
+    out = (tmp_path / "deploy.out").read_text()
+    assert deploy.returncode == 0, out
     summary = json.loads(out.strip().splitlines()[-1])
     print(f"deploy: {summary}")
     assert not walked["fell"] and walked["walk_time_s"] >= 10.0
-    assert walked["crc_failures"] == 0 and walked["commands_applied"] > 500
+    assert walked["track"] == TRACK and walked["crc_failures"] == 0
+    assert walked["commands_applied"] > 500
     assert walked["state_rate_hz"] >= 200 and walked["real_time_factor"] > 0.95
     assert walked["min_pelvis_height_after_release"] > 0.8
 

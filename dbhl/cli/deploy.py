@@ -35,6 +35,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--dry-run", action="store_true", help="compute and log, never send")
     d.add_argument("--log", default=None, help="cycle log (JSON lines) to write")
     d.add_argument("--max-seconds", type=float, default=None, help="stop (damping) after this")
+    d.add_argument("--realtime", type=int, nargs="?", const=80, default=None, metavar="PRIO",
+                   help="SCHED_FIFO at PRIO (default 80) where allowed: steadier periods on a "
+                   "busy machine")
     d.set_defaults(func=deploy)
 
     s = sub.add_parser(
@@ -57,6 +60,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--stats", default=None, help="JSON stats file, rewritten twice a second")
     s.add_argument("--video", default=None, help="an mp4 of the run, rendered when it ends")
     s.add_argument("--viewer", action="store_true", help="MuJoCo's passive viewer")
+    s.add_argument("--realtime", type=int, nargs="?", const=70, default=None, metavar="PRIO",
+                   help="SCHED_FIFO at PRIO (default 70) where allowed")
     s.set_defaults(func=sim_robot)
 
 
@@ -76,6 +81,10 @@ def deploy(args: argparse.Namespace) -> int:
     fixed = tuple(args.velocity_command) if args.velocity_command else None
     controller = Controller(policy, DeployConfig(watchdog_s=args.watchdog, command=fixed,
                                                  stick_scale=tuple(args.stick_scale)))
+    if args.realtime is not None:
+        from dbhl.deploy.realtime import request_realtime
+
+        request_realtime(args.realtime, "dbhl deploy")  # before DDS starts its threads
     transport, close = dds_transport(args.domain, args.interface)
     try:
         stats = run_loop(controller, transport, LoopConfig(
@@ -108,6 +117,10 @@ def sim_robot(args: argparse.Namespace) -> int:
     robot = SimRobot(SimRobotConfig(track=args.track, hoisted=args.hoisted,
                                     mode_machine=args.mode_machine,
                                     script=DEFAULT_SCRIPT if args.remote is None else args.remote))
+    if args.realtime is not None:
+        from dbhl.deploy.realtime import request_realtime
+
+        request_realtime(args.realtime, "dbhl sim-robot")
     stats = serve_sim_robot(robot, ServeConfig(
         domain=args.domain, interface=args.interface, duration_s=args.seconds,
         stats_path=args.stats, video=args.video, viewer=args.viewer))

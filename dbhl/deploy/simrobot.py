@@ -30,7 +30,7 @@ from dbhl.scene import build_scene
 
 PLANAR = "planar"
 MAX_TILT = 1.0  # rad: fallen (the task's termination)
-MIN_BASE_HEIGHT = 0.4  # m of pelvis above the ground under it: fallen
+MIN_BASE_HEIGHT = 0.4  # m of pelvis above the walkway's top: fallen
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ class SimRobot:
         self._sensor = {n: (int(m.sensor(n).adr[0]), int(m.sensor(n).dim[0]))
                         for n in ("imu_quat", "imu_gyro", "imu_acc", "pelvis_pos", "pelvis_quat")}
         self.stats = SimRobotStats()
-        self._ground = self._ground_height_fn()
+        self._walkway_top = self._walkway_top_fn()
         self._steps = 0
 
     @property
@@ -170,7 +170,7 @@ class SimRobot:
         s.sim_time_s = d.time
         pos = self._read("pelvis_pos")
         s.x = float(pos[0])
-        s.pelvis_height = float(pos[2] - self._ground(pos[0], pos[1]))
+        s.pelvis_height = float(pos[2] - self._walkway_top(pos[0]))
         if held or s.fell:
             return
         if s.released_sim_s is None:
@@ -181,18 +181,20 @@ class SimRobot:
         if tilt or s.pelvis_height < MIN_BASE_HEIGHT or not np.isfinite(pos).all():
             s.fell, s.fall_sim_s = True, d.time
 
-    def _ground_height_fn(self):
+    def _walkway_top_fn(self):
+        """The walkway's top at x along its centreline (as the evaluator measures falls: off the
+        path the pelvis ends far below it)."""
         if self.terrain is None:
-            return lambda x, y: 0.0
+            return lambda x: 0.0
         import torch
 
         from dbhl.terrain import TerrainQueries
 
         queries = TerrainQueries(self.terrain)
 
-        def height(x: float, y: float) -> float:
-            return float(queries.height(torch.tensor([[x, y]], dtype=torch.float32))[0])
-        return height
+        def top(x: float) -> float:
+            return float(queries.height(torch.tensor([[x, 0.0]], dtype=torch.float32))[0])
+        return top
 
     # ------------------------------------------------------------------ LowState
     def _read(self, name: str) -> np.ndarray:
