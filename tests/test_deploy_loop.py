@@ -28,7 +28,7 @@ class FakeClock:
 
     def sleep(self, s: float) -> None:
         self.sleeps.append(s)
-        self.now += s
+        self.now += max(s, 1e-6)  # a sleep(0) still lets time pass
 
 
 class FakeRobot:
@@ -74,7 +74,7 @@ def test_cycles_start_on_absolute_deadlines_and_late_ones_are_skipped(tmp_path):
     starts = np.array([c["t"] for c in cycles])
     k = np.round(starts / dt)
     # each cycle began at its deadline t0 + k * dt (no accumulated error), k strictly rising
-    np.testing.assert_allclose(starts, k * dt, atol=1e-9)
+    np.testing.assert_allclose(starts, k * dt, atol=2e-6)
     assert np.all(np.diff(k) >= 1)
     assert stats["skipped"] == int(np.sum(np.diff(k) - 1)) > 0
     assert stats["exit"] == "stop" and cycles[-1]["phase"] == "damping"
@@ -129,3 +129,18 @@ def test_a_bad_crc_lowstate_is_dropped(capsys):
                  clock=clock.clock, sleep=clock.sleep)
     assert ctl.last_state is None
     assert "LowState with a bad CRC dropped" in capsys.readouterr().err
+
+
+def test_realtime_request_warns_when_denied(monkeypatch, capsys):
+    import os
+
+    from dbhl.deploy.realtime import request_realtime
+
+    def deny(*_):
+        raise PermissionError("Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", deny)
+    assert request_realtime(80, "dbhl deploy") is False
+    assert "SCHED_FIFO 80 not granted" in capsys.readouterr().err
+    with pytest.raises(DbhlError, match="1..99"):
+        request_realtime(0, "dbhl deploy")

@@ -146,3 +146,22 @@ def test_terrain_probe_after_resets_equals_a_fresh_one(env):
         for k in vars(full):
             torch.testing.assert_close(getattr(cached, k), getattr(full, k))
     assert resets > 0
+
+
+def test_step_runs_single_threaded_and_restores_the_setting(env):
+    """With the CPU backend a step runs torch on one thread (the physics pool has the cores)
+    and gives the caller's thread count back afterwards, also when the step raises."""
+    seen = []
+    step = env.sim.step
+    env.sim.step = lambda *a, **k: (seen.append(torch.get_num_threads()), step(*a, **k))[1]
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        env.step(torch.zeros(N, env.num_actions))
+        assert seen == [1] and torch.get_num_threads() == 2
+        with pytest.raises(DbhlError):
+            env.step(torch.zeros(N + 1, env.num_actions))
+        assert torch.get_num_threads() == 2
+    finally:
+        env.sim.step = step
+        torch.set_num_threads(before)

@@ -162,6 +162,24 @@ def test_link_masses_and_load_within_range_and_reported(model):
     assert not np.allclose(r.mass_scale.numpy(), 1.0)
 
 
+def test_cached_total_mass_follows_every_reset(model):
+    """total_mass is cached between resets: after each reset (some worlds, then all) it must
+    equal the robot's mass summed from the backend's per-world model, recomputed here."""
+    cfg = _only(link_mass=LinkMassConfig(), load_mass=LoadMassConfig())
+    be, r = _randomized(model, cfg)
+    bodies = _robot_bodies(model)
+    for ids in (torch.tensor([1, 3]), torch.tensor([0]), None):
+        before = r.total_mass.clone()
+        r.reset(ids)
+        masses = be.model_field("body_mass")[:, bodies].sum(dim=1)
+        torch.testing.assert_close(r.total_mass.double(), masses, rtol=1e-6, atol=0.0)
+        changed = torch.arange(N) if ids is None else ids
+        assert (r.total_mass[changed] != before[changed]).all()  # new draws, not a stale copy
+        kept = torch.ones(N, dtype=torch.bool)
+        kept[changed] = False
+        assert torch.equal(r.total_mass[kept], before[kept])
+
+
 def test_com_offset_moves_body_ipos_and_the_root_com(model):
     cfg = _only(com_offset=ComOffsetConfig())
     be, r = _randomized(model, cfg)

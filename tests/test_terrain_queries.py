@@ -108,6 +108,26 @@ def test_binned_height_equals_exhaustive(grid, grid_queries):
                                rtol=0, atol=0)
 
 
+def test_coordinate_queries_equal_the_xy_ones(grid, grid_queries):
+    """height_xy / height_and_edge_xy (separate x and y, the task's probe) give exactly what
+    height / height_and_edge_distance give for the same points, NaN and far points included."""
+    rng = np.random.default_rng(5)
+    x0, x1, y0, y1 = grid.bounds
+    xy = torch.as_tensor(np.stack([rng.uniform(x0 - 5, x1 + 5, (300, 40)),
+                                   rng.uniform(y0 - 2, y1 + 2, (300, 40))], -1),
+                         dtype=torch.float32)
+    xy[0, :3] = torch.tensor([[float("nan"), 0.0], [0.0, float("nan")], [1e12, -1e12]])
+    x, y = xy[..., 0], xy[..., 1]
+    height, edge = grid_queries.height_and_edge_distance(xy)
+    h, e = grid_queries.height_and_edge_xy(x, y, edge_cols=7)
+    assert torch.equal(h, height) and torch.equal(grid_queries.height_xy(x, y), height)
+    torch.testing.assert_close(e, edge[:, :7], rtol=0, atol=0, equal_nan=True)
+    with pytest.raises(DbhlError, match="edge_cols"):
+        grid_queries.height_and_edge_xy(x, y, edge_cols=41)
+    with pytest.raises(DbhlError, match="same shape"):
+        grid_queries.height_xy(x, y[:, :3])
+
+
 def test_outside_the_grid_is_pit_floor(grid, grid_queries):
     far = torch.tensor([[-150.0, 0.0], [150.0, 0.0], [0.0, -30.0], [0.0, 30.0]])
     assert (grid_queries.height(far) == grid.pit_floor_z).all()

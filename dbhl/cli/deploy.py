@@ -35,6 +35,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--dry-run", action="store_true", help="compute and log, never send")
     d.add_argument("--log", default=None, help="cycle log (JSON lines) to write")
     d.add_argument("--max-seconds", type=float, default=None, help="stop (damping) after this")
+    d.add_argument("--poll-ms", type=float, default=4.0,
+                   help="poll the clock for the last ms before each deadline instead of sleeping "
+                   "(default 4: steadier periods for ~20 %% of a core; 0: sleep only)")
     d.add_argument("--realtime", type=int, nargs="?", const=80, default=None, metavar="PRIO",
                    help="SCHED_FIFO at PRIO (default 80) where allowed: steadier periods on a "
                    "busy machine")
@@ -77,6 +80,8 @@ def deploy(args: argparse.Namespace) -> int:
     for name in ("watchdog", "wait"):
         if getattr(args, name) <= 0:
             raise DbhlError(f"--{name} {getattr(args, name)} is out of range; allowed: > 0")
+    if not 0 <= args.poll_ms < 20:
+        raise DbhlError(f"--poll-ms {args.poll_ms} is out of range; allowed: 0 <= ms < 20")
     policy = OnnxPolicy(args.policy)
     fixed = tuple(args.velocity_command) if args.velocity_command else None
     controller = Controller(policy, DeployConfig(watchdog_s=args.watchdog, command=fixed,
@@ -88,7 +93,8 @@ def deploy(args: argparse.Namespace) -> int:
     transport, close = dds_transport(args.domain, args.interface)
     try:
         stats = run_loop(controller, transport, LoopConfig(
-            dry_run=args.dry_run, log_path=args.log, wait_s=args.wait, max_s=args.max_seconds))
+            dry_run=args.dry_run, log_path=args.log, wait_s=args.wait, max_s=args.max_seconds,
+            poll_s=args.poll_ms / 1000))
     finally:
         close()
     if args.log:

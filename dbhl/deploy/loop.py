@@ -26,9 +26,6 @@ from dbhl.deploy.cycle_log import CycleLog
 from dbhl.deploy.messages import LowCmd, LowState
 from dbhl.errors import DbhlError
 
-FINE_S = 0.002  # the last 2 ms before a deadline are slept in short slices
-SLICE_S = 0.0002
-
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -37,6 +34,7 @@ class LoopConfig:
     wait_s: float = 10.0  # for the first LowState
     exit_damping_s: float = 1.0  # damping sent this long before exiting
     max_s: float | None = None  # stop (with damping) after this long; None: until stopped
+    poll_s: float = 0.004  # the last 4 ms before a deadline: poll the clock (20 % of a core)
 
 
 class Transport:
@@ -123,7 +121,7 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
                 k += skip
                 stats["skipped"] += skip
                 deadline = t0 + k * period
-            _wait_until(deadline, clock, sleep)
+            _wait_until(deadline, cfg.poll_s, clock, sleep)
     except BaseException:
         _damp(controller, transport, cfg, t0, clock, sleep)
         raise
@@ -135,16 +133,16 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
     return stats
 
 
-def _wait_until(deadline: float, clock: Callable[[], float],
+def _wait_until(deadline: float, poll_s: float, clock: Callable[[], float],
                 sleep: Callable[[float], None]) -> None:
-    """Sleep to FINE_S before the deadline, then in slices of at most SLICE_S: a plain sleep
-    wakes up to a few ms late on a busy machine (measured on the 2-core VM: p99 period 21.6 ms
-    for 20 ms with one sleep per cycle)."""
+    """Sleep to `poll_s` before the deadline, then poll the clock (yielding the CPU): on a
+    virtual machine a sleeping CPU is woken late, ms at times (docs/deploy.md, Measured: the
+    period's p99 22-28 ms sleeping to the deadline, 20.2-21.0 ms polling the last 4 ms)."""
     remaining = deadline - clock()
-    if remaining > FINE_S:
-        sleep(remaining - FINE_S)
-    while (remaining := deadline - clock()) > 0:
-        sleep(min(remaining, SLICE_S))
+    if remaining > poll_s:
+        sleep(remaining - poll_s)
+    while deadline - clock() > 0:
+        sleep(0)
 
 
 def _damp(controller: Controller, transport: Transport, cfg: LoopConfig, t0: float,

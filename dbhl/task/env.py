@@ -8,6 +8,8 @@ vector (the reward-vector critic's targets), episode sums per term and the ZMP q
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
@@ -24,7 +26,7 @@ from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
 from dbhl.task.math import wrap_angle
-from dbhl.task.observations import height_scan_points, height_scan_xy
+from dbhl.task.observations import height_scan_coords, height_scan_points
 from dbhl.task.observe import make_observations
 from dbhl.task.randomization import Randomizer
 from dbhl.task.rewards import REWARD_TERMS, RewardContext
@@ -44,8 +46,30 @@ class TerrainProbe:
     scan: torch.Tensor  # (N, P) surface at the height-field points (base yaw frame)
 
 
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with `n` torch intra-op threads (None: leave the setting alone)."""
+    previous = torch.get_num_threads()
+    if n is None or n == previous:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 class DbhlEnv(VecEnv):
-    """num_envs worlds of the H1-2 on the curriculum grid (or one named track)."""
+    """num_envs worlds of the H1-2 on the curriculum grid (or one named track).
+
+    `step_threads`: torch intra-op threads during `step` with the CPU backend. One: the physics
+    pool already uses every core, and torch's OpenMP workers (which spin after each parallel
+    op) compete with it for them. On the shared 2-core VM under load that made the task code
+    up to ~5x slower and the physics ~1.3x at 512 worlds; on an idle machine one thread costs
+    nothing, as the task's tensors (<= 10^5 entries) gain little from a second. None leaves
+    torch's setting as it is (the default with other backends).
+    """
 
     def __init__(self, cfg: TaskConfig, *, device: str = "cpu", backend: str = "cpu",
                  training: bool = True) -> None:
@@ -53,6 +77,8 @@ class DbhlEnv(VecEnv):
             raise DbhlError(f"num_envs={cfg.num_envs} is out of range; allowed: >= 1")
         self.cfg, self.training = cfg, training
         self.device = torch.device(device)
+        self.step_threads: int | None = 1 if backend == "cpu" and self.device.type == "cpu" \
+            else None
         self.dtype = torch.float32
         self.num_envs = cfg.num_envs
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
@@ -141,6 +167,10 @@ class DbhlEnv(VecEnv):
         return self._obs
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        with torch_threads(self.step_threads):
+            return self._step(actions)
+
+    def _step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         if actions.shape != (self.num_envs, self.num_actions):
             raise DbhlError(f"actions have shape {tuple(actions.shape)}; allowed: "
                             f"({self.num_envs}, {self.num_actions})")
@@ -328,20 +358,20 @@ class DbhlEnv(VecEnv):
         return probe
 
     def _probe_rows(self, s: RobotState, ids: torch.Tensor | None) -> TerrainProbe:
+        """One terrain query for every point the step needs, as (N, P) x and y columns:
+        the soles (height and edge distance), the pelvis, the centreline under the pelvis and
+        under each sole (at the tile's centre y), then the height-scan points."""
         rows = slice(None) if ids is None else ids
         base_pos, base_quat, sole_pos = s.base_pos[rows], s.base_quat[rows], s.sole_pos[rows]
         yc = self.env_origins[rows, 1:2]
-        points = torch.cat([
-            base_pos[:, None, :2],
-            torch.stack([base_pos[:, 0:1], yc], -1),
-            torch.stack([sole_pos[:, :, 0], yc.expand(-1, 2)], -1),
-            height_scan_xy(self.scan_points, base_pos, base_quat),
-        ], dim=1)
-        heights = self.queries.height(points)
-        sole_ground, sole_edge = self.queries.height_and_edge_distance(sole_pos[:, :, :2])
-        return TerrainProbe(base_ground=heights[:, 0], base_ref=heights[:, 1],
-                            sole_ground=sole_ground, sole_ref=heights[:, 2:4],
-                            sole_edge=sole_edge, scan=heights[:, 4:])
+        scan_x, scan_y = height_scan_coords(self.scan_points, base_pos, base_quat)
+        sole_x, sole_y, base_x = sole_pos[:, :, 0], sole_pos[:, :, 1], base_pos[:, 0:1]
+        x = torch.cat([sole_x, base_x, base_x, sole_x, scan_x], dim=1)
+        y = torch.cat([sole_y, base_pos[:, 1:2], yc, yc.expand(-1, 2), scan_y], dim=1)
+        heights, sole_edge = self.queries.height_and_edge_xy(x, y, edge_cols=2)
+        return TerrainProbe(base_ground=heights[:, 2], base_ref=heights[:, 3],
+                            sole_ground=heights[:, 0:2], sole_ref=heights[:, 4:6],
+                            sole_edge=sole_edge, scan=heights[:, 6:])
 
     def contract(self) -> dict:
         """What a deployment needs to run a policy of this task, JSON-serialisable: the joints

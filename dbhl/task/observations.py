@@ -500,12 +500,18 @@ def height_scan_xy(points: torch.Tensor, base_pos: torch.Tensor,
                    base_quat: torch.Tensor) -> torch.Tensor:
     """World (x, y) of the scan points: (P, 2) yaw-frame points, (N, >=2) base positions and
     (N, 4) base quaternions (w, x, y, z) -> (N, P, 2). Only the base's yaw turns the grid."""
+    return torch.stack(height_scan_coords(points, base_pos, base_quat), dim=-1)
+
+
+def height_scan_coords(points: torch.Tensor, base_pos: torch.Tensor,
+                       base_quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """`height_scan_xy` as separate (N, P) world x and y (what the terrain queries take)."""
     yaw = yaw_of(base_quat)
     c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
     px, py = points[None, :, 0], points[None, :, 1]
     x = c * px - s * py + base_pos[:, None, 0]
     y = s * px + c * py + base_pos[:, None, 1]
-    return torch.stack((x, y), dim=-1)
+    return x, y
 
 
 def height_scan_values(base_z: torch.Tensor, terrain_z: torch.Tensor,

@@ -396,6 +396,7 @@ class Randomizer:
         self.delay = torch.zeros(n, 1, device=self.device, dtype=torch.long)  # substeps
         self.rfi_scale = torch.zeros(n, 1, **z)  # zero while the row is off: no injection
         self.pushes = PushScheduler(backend, cfg.push, device=self.device, generator=generator)
+        self._refresh_total_mass()
 
     # ---- indices and nominal values ----
     def _index(self, model: mujoco.MjModel, figs: RobotFigures) -> None:
@@ -507,6 +508,7 @@ class Randomizer:
         if cfg.push.enabled:
             self.pushes.reset(ids)
         self._write_model(ids)
+        self._refresh_total_mass()
 
     def _write_model(self, ids: torch.Tensor) -> None:
         cfg, be = self.cfg, self.backend
@@ -604,8 +606,16 @@ class Randomizer:
 
     @property
     def total_mass(self) -> torch.Tensor:
-        """(N,) the robot's total mass per world (links x scale + load), for momenta and ZMP."""
-        return self.mass_scale @ self._nom_mass + self.load_mass[:, 0]
+        """(N,) the robot's total mass per world (links x scale + load), for momenta and ZMP.
+
+        Cached: the env reads it every step, the masses change only in `reset`, which refreshes
+        it (the only writer of `mass_scale` and `load_mass`). Do not modify it in place.
+        """
+        return self._total_mass
+
+    def _refresh_total_mass(self) -> None:
+        # every world, not just the reset ones: the same numbers as a fresh product
+        self._total_mass = self.mass_scale @ self._nom_mass + self.load_mass[:, 0]
 
     @property
     def delay_s(self) -> torch.Tensor:
