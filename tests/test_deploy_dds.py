@@ -70,22 +70,22 @@ def test_cdr_equals_the_bindings_serializer():
     from cyclonedds.idl import IdlStruct
     from cyclonedds.idl._support import Endianness
 
-    from dbhl.deploy.idl import LowCmd_, LowState_, cmd_to_idl, state_to_idl
+    from dbhl.deploy.idl import IdlLowCmd, IdlLowState, cmd_to_idl, state_to_idl
 
     rng = np.random.default_rng(0)
     for _ in range(3):
         msg = state_to_idl(_random_state(rng))
         generic = IdlStruct.serialize(msg)
         assert msg.serialize() == generic
-        assert LowState_.deserialize(generic) == LowState_.__idl__.deserialize(generic)
+        assert IdlLowState.deserialize(generic) == IdlLowState.__idl__.deserialize(generic)
         big = IdlStruct.serialize(msg, endianness=Endianness.Big)
-        assert LowState_.deserialize(big) == LowState_.__idl__.deserialize(big)
+        assert IdlLowState.deserialize(big) == IdlLowState.__idl__.deserialize(big)
         cmd = LowCmd(mode_machine=6, motor_cmd=[MotorCmd(1, *rng.normal(size=5), 7)
                                                 for _ in range(35)])
         cmd.pack()
         c = cmd_to_idl(cmd)
         assert c.serialize() == IdlStruct.serialize(c)
-        assert LowCmd_.deserialize(c.serialize()) == LowCmd_.__idl__.deserialize(
+        assert IdlLowCmd.deserialize(c.serialize()) == IdlLowCmd.__idl__.deserialize(
             IdlStruct.serialize(c))
 
 
@@ -103,10 +103,10 @@ def test_unknown_interface_and_no_lowstate(capsys):
     assert main(["deploy", "--policy", str(SHIPPED), "--interface", "nope0"]) == 2
     assert "unknown network interface 'nope0'" in capsys.readouterr().err
     from dbhl.deploy.dds import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsLink
-    from dbhl.deploy.idl import LowCmd_, LowState_, cmd_from_idl
+    from dbhl.deploy.idl import IdlLowCmd, IdlLowState, cmd_from_idl
 
-    listener = DdsLink(int(DOMAIN), "lo", send_topic=LOWSTATE_TOPIC, send_type=LowState_,
-                       recv_topic=LOWCMD_TOPIC, recv_type=LowCmd_, depth=256)
+    listener = DdsLink(int(DOMAIN), "lo", send_topic=LOWSTATE_TOPIC, send_type=IdlLowState,
+                       recv_topic=LOWCMD_TOPIC, recv_type=IdlLowCmd, depth=256)
     proc = subprocess.run([sys.executable, "-m", "dbhl", "deploy", "--policy", str(SHIPPED),
                            "--interface", "lo", "--domain", DOMAIN, "--wait", "1"],
                           capture_output=True, text=True, timeout=60)

@@ -2,7 +2,7 @@
 Unitree's SDK use), and their conversion to and from `dbhl.deploy.messages`' dataclasses, which
 carry the CRC logic. Importing this module needs the `deploy` extra (cyclonedds 0.10.x).
 
-LowCmd_ and LowState_ (de)serialize plain little-endian CDR, what Cyclone writes for these final
+IdlLowCmd and IdlLowState (de)serialize plain little-endian CDR, what Cyclone writes for these final
 types, through `dbhl.deploy.cdr` (15x faster than the binding's generic serializer, which stays
 the path for any other encoding).
 
@@ -23,7 +23,7 @@ PREFIX = "unitree_hg.msg.dds_."
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class MotorCmd_(IdlStruct, typename=PREFIX + "MotorCmd_"):
+class IdlMotorCmd(IdlStruct, typename=PREFIX + "MotorCmd_"):
     mode: uint8
     q: float32
     dq: float32
@@ -36,10 +36,10 @@ class MotorCmd_(IdlStruct, typename=PREFIX + "MotorCmd_"):
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class LowCmd_(IdlStruct, typename=PREFIX + "LowCmd_"):
+class IdlLowCmd(IdlStruct, typename=PREFIX + "LowCmd_"):
     mode_pr: uint8
     mode_machine: uint8
-    motor_cmd: array[MotorCmd_, NUM_MOTORS]
+    motor_cmd: array[IdlMotorCmd, NUM_MOTORS]
     reserve: array[uint32, 4]
     crc: uint32
 
@@ -47,7 +47,7 @@ class LowCmd_(IdlStruct, typename=PREFIX + "LowCmd_"):
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class IMUState_(IdlStruct, typename=PREFIX + "IMUState_"):
+class IdlImuState(IdlStruct, typename=PREFIX + "IMUState_"):
     quaternion: array[float32, 4]
     gyroscope: array[float32, 3]
     accelerometer: array[float32, 3]
@@ -58,7 +58,7 @@ class IMUState_(IdlStruct, typename=PREFIX + "IMUState_"):
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class MotorState_(IdlStruct, typename=PREFIX + "MotorState_"):
+class IdlMotorState(IdlStruct, typename=PREFIX + "MotorState_"):
     mode: uint8
     q: float32
     dq: float32
@@ -74,40 +74,40 @@ class MotorState_(IdlStruct, typename=PREFIX + "MotorState_"):
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class LowState_(IdlStruct, typename=PREFIX + "LowState_"):
+class IdlLowState(IdlStruct, typename=PREFIX + "LowState_"):
     version: array[uint32, 2]
     mode_pr: uint8
     mode_machine: uint8
     tick: uint32
-    imu_state: IMUState_
-    motor_state: array[MotorState_, NUM_MOTORS]
+    imu_state: IdlImuState
+    motor_state: array[IdlMotorState, NUM_MOTORS]
     wireless_remote: array[uint8, 40]
     reserve: array[uint32, 4]
     crc: uint32
 
 
 # ---------------------------------------------------------------- conversions
-def cmd_to_idl(cmd: LowCmd) -> LowCmd_:
-    motors = [MotorCmd_(m.mode, m.q, m.dq, m.tau, m.kp, m.kd, m.reserve) for m in cmd.motor_cmd]
-    return LowCmd_(cmd.mode_pr, cmd.mode_machine, motors, list(cmd.reserve), cmd.crc)
+def cmd_to_idl(cmd: LowCmd) -> IdlLowCmd:
+    motors = [IdlMotorCmd(m.mode, m.q, m.dq, m.tau, m.kp, m.kd, m.reserve) for m in cmd.motor_cmd]
+    return IdlLowCmd(cmd.mode_pr, cmd.mode_machine, motors, list(cmd.reserve), cmd.crc)
 
 
-def cmd_from_idl(msg: LowCmd_) -> LowCmd:
+def cmd_from_idl(msg: IdlLowCmd) -> LowCmd:
     motors = [MotorCmd(m.mode, m.q, m.dq, m.tau, m.kp, m.kd, m.reserve) for m in msg.motor_cmd]
     return LowCmd(msg.mode_pr, msg.mode_machine, motors, tuple(msg.reserve), msg.crc)
 
 
-def state_to_idl(st: LowState) -> LowState_:
-    imu = IMUState_(list(st.quaternion), list(st.gyroscope), list(st.accelerometer),
+def state_to_idl(st: LowState) -> IdlLowState:
+    imu = IdlImuState(list(st.quaternion), list(st.gyroscope), list(st.accelerometer),
                     list(st.rpy), st.imu_temperature)
-    motors = [MotorState_(m.mode, m.q, m.dq, m.ddq, m.tau_est, list(m.temperature), m.vol,
+    motors = [IdlMotorState(m.mode, m.q, m.dq, m.ddq, m.tau_est, list(m.temperature), m.vol,
                           list(m.sensor), m.motorstate, list(m.reserve))
               for m in st.motor_state]
-    return LowState_(list(st.version), st.mode_pr, st.mode_machine, st.tick, imu, motors,
+    return IdlLowState(list(st.version), st.mode_pr, st.mode_machine, st.tick, imu, motors,
                      bytes(st.wireless_remote), list(st.reserve), st.crc)
 
 
-def state_from_idl(msg: LowState_) -> LowState:
+def state_from_idl(msg: IdlLowState) -> LowState:
     imu = msg.imu_state
     motors = [MotorState(m.mode, m.q, m.dq, m.ddq, m.tau_est, tuple(m.temperature), m.vol,
                          tuple(m.sensor), m.motorstate, tuple(m.reserve))
@@ -137,7 +137,7 @@ def _plain_cdr_fast_path(cls: type, to_wire, from_wire) -> None:
     cls.serialize, cls.deserialize = serialize, classmethod(deserialize)
 
 
-_plain_cdr_fast_path(LowCmd_, lambda msg: cdr.encode_cmd(cmd_from_idl(msg)),
+_plain_cdr_fast_path(IdlLowCmd, lambda msg: cdr.encode_cmd(cmd_from_idl(msg)),
                      lambda data: cmd_to_idl(cdr.decode_cmd(data)))
-_plain_cdr_fast_path(LowState_, lambda msg: cdr.encode_state(state_from_idl(msg)),
+_plain_cdr_fast_path(IdlLowState, lambda msg: cdr.encode_state(state_from_idl(msg)),
                      lambda data: state_to_idl(cdr.decode_state(data)))

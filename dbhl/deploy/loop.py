@@ -48,10 +48,10 @@ class Transport:
 def dds_transport(domain: int, interface: str) -> tuple[Transport, Callable[[], None]]:
     """The robot's topics over Cyclone DDS; returns (transport, close)."""
     from dbhl.deploy.dds import LOWCMD_TOPIC, LOWSTATE_TOPIC, DdsLink
-    from dbhl.deploy.idl import LowCmd_, LowState_, cmd_to_idl, state_from_idl
+    from dbhl.deploy.idl import IdlLowCmd, IdlLowState, cmd_to_idl, state_from_idl
 
-    link = DdsLink(domain, interface, send_topic=LOWCMD_TOPIC, send_type=LowCmd_,
-                   recv_topic=LOWSTATE_TOPIC, recv_type=LowState_, depth=1)
+    link = DdsLink(domain, interface, send_topic=LOWCMD_TOPIC, send_type=IdlLowCmd,
+                   recv_topic=LOWSTATE_TOPIC, recv_type=IdlLowState, depth=1)
 
     def receive() -> LowState | None:
         msg = link.receive_latest()

@@ -37,12 +37,12 @@ class ServeConfig:
 def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | None = None
                     ) -> dict:
     """Run until `stop` is set, a signal arrives or `duration_s` of wall time has passed."""
-    from dbhl.deploy.idl import LowCmd_, LowState_, cmd_from_idl, state_to_idl
+    from dbhl.deploy.idl import IdlLowCmd, IdlLowState, cmd_from_idl, state_to_idl
 
     stop = stop or threading.Event()
     restore_signals = stop_on_signals(stop)
-    link = DdsLink(cfg.domain, cfg.interface, send_topic=LOWSTATE_TOPIC, send_type=LowState_,
-                   recv_topic=LOWCMD_TOPIC, recv_type=LowCmd_, depth=16)
+    link = DdsLink(cfg.domain, cfg.interface, send_topic=LOWSTATE_TOPIC, send_type=IdlLowState,
+                   recv_topic=LOWCMD_TOPIC, recv_type=IdlLowCmd, depth=16)
     viewer = _open_viewer(robot) if cfg.viewer else None
     poses, next_pose = [], 0.0
     period = robot.period
