@@ -40,40 +40,54 @@ class StepReport:
 
 
 class SimBackend(abc.ABC):
-    """num_worlds copies of one MjModel stepped together."""
+    """num_worlds copies of one MjModel stepped together.
+
+    A backend binds its live state tensors once, at construction, to `_qpos`, `_qvel`,
+    `_ctrl`, `_xfrc`, `_qfrc` and `_sensordata` (views of the engine's own arrays), keeps the
+    per-world model fields it has made in `_model_fields` and counts unstable worlds in
+    `_total_unstable`; the properties below read them.
+    """
 
     model: mujoco.MjModel
     num_worlds: int
     device: torch.device
     dtype: torch.dtype
+    _qpos: torch.Tensor
+    _qvel: torch.Tensor
+    _ctrl: torch.Tensor
+    _xfrc: torch.Tensor
+    _qfrc: torch.Tensor
+    _sensordata: torch.Tensor
+    _model_fields: dict[str, torch.Tensor]
+    _total_unstable: int
 
     # ---- batched state: live tensors, writes take effect at the next step ----
     @property
-    @abc.abstractmethod
-    def qpos(self) -> torch.Tensor: ...
+    def qpos(self) -> torch.Tensor:
+        return self._qpos
 
     @property
-    @abc.abstractmethod
-    def qvel(self) -> torch.Tensor: ...
+    def qvel(self) -> torch.Tensor:
+        return self._qvel
 
     @property
-    @abc.abstractmethod
-    def ctrl(self) -> torch.Tensor: ...
+    def ctrl(self) -> torch.Tensor:
+        return self._ctrl
 
     @property
-    @abc.abstractmethod
     def xfrc_applied(self) -> torch.Tensor:
         """(N, nbody, 6) external wrench on each body's COM, world frame (pushes)."""
+        return self._xfrc
 
     @property
-    @abc.abstractmethod
     def qfrc_applied(self) -> torch.Tensor:
         """(N, nv) generalized forces added to every dof (torque disturbances)."""
+        return self._qfrc
 
     # ---- derived quantities, current after step()/forward() ----
     @property
-    @abc.abstractmethod
-    def sensordata(self) -> torch.Tensor: ...
+    def sensordata(self) -> torch.Tensor:
+        return self._sensordata
 
     @abc.abstractmethod
     def data_field(self, name: str) -> torch.Tensor:
@@ -127,18 +141,18 @@ class SimBackend(abc.ABC):
         """Live (N, ...) per-world values of a model field in RANDOMIZABLE_FIELDS."""
 
     @property
-    @abc.abstractmethod
     def per_world_fields(self) -> dict[str, torch.Tensor]:
         """The model fields made per-world so far (name -> live (N, ...) tensor)."""
+        return dict(self._model_fields)
 
     @abc.abstractmethod
     def commit_model_fields(self, ids: torch.Tensor | None = None) -> None:
         """Make written model fields take effect (recompute derived constants)."""
 
     @property
-    @abc.abstractmethod
     def total_unstable(self) -> int:
         """Unstable worlds reported since the backend was made."""
+        return self._total_unstable
 
 
 def check_num_worlds(num_worlds: int) -> int:

@@ -71,31 +71,7 @@ class CpuBackend(SimBackend):
         self._total_unstable = 0
         b.reset()  # default state, derived fields computed
 
-    # ---- state and derived fields ----
-    @property
-    def qpos(self) -> torch.Tensor:
-        return self._qpos
-
-    @property
-    def qvel(self) -> torch.Tensor:
-        return self._qvel
-
-    @property
-    def ctrl(self) -> torch.Tensor:
-        return self._ctrl
-
-    @property
-    def xfrc_applied(self) -> torch.Tensor:
-        return self._xfrc
-
-    @property
-    def qfrc_applied(self) -> torch.Tensor:
-        return self._qfrc
-
-    @property
-    def sensordata(self) -> torch.Tensor:
-        return self._sensordata
-
+    # ---- derived fields (the state tensors: SimBackend) ----
     def data_field(self, name: str) -> torch.Tensor:
         if name not in self._fields:
             # bound once; refreshed by every later call (a first read after binding needs one)
@@ -154,17 +130,10 @@ class CpuBackend(SimBackend):
             self._model_fields[name] = torch.from_numpy(self.batch.expand(name))
         return self._model_fields[name]
 
-    @property
-    def per_world_fields(self) -> dict[str, torch.Tensor]:
-        return dict(self._model_fields)
-
     def commit_model_fields(self, ids: torch.Tensor | None = None) -> None:
         if needs_setconst(set(self._model_fields)):
             self.batch.set_const(None if ids is None else _np_ids(ids))
 
-    @property
-    def total_unstable(self) -> int:
-        return self._total_unstable
 
 
 def _ctrl_history(model: mujoco.MjModel, batch: Batch

@@ -102,31 +102,7 @@ class WarpBackend(SimBackend):
         self._use_graph = self.wp_device.startswith("cuda") if graph is None else graph
         self._sync_forward()
 
-    # ---- state and derived fields ----
-    @property
-    def qpos(self) -> torch.Tensor:
-        return self._qpos
-
-    @property
-    def qvel(self) -> torch.Tensor:
-        return self._qvel
-
-    @property
-    def ctrl(self) -> torch.Tensor:
-        return self._ctrl
-
-    @property
-    def xfrc_applied(self) -> torch.Tensor:
-        return self._xfrc
-
-    @property
-    def qfrc_applied(self) -> torch.Tensor:
-        return self._qfrc
-
-    @property
-    def sensordata(self) -> torch.Tensor:
-        return self._sensordata
-
+    # ---- derived fields (the state tensors: SimBackend) ----
     def data_field(self, name: str) -> torch.Tensor:
         if name not in self._fields:
             arr = getattr(self.d, name, None)
@@ -209,19 +185,12 @@ class WarpBackend(SimBackend):
             self._model_fields[name] = self.wp.to_torch(getattr(self.m, name))
         return self._model_fields[name]
 
-    @property
-    def per_world_fields(self) -> dict[str, torch.Tensor]:
-        return dict(self._model_fields)
-
     def commit_model_fields(self, ids: torch.Tensor | None = None) -> None:
         if needs_setconst(set(self._model_fields)):
             with self.wp.ScopedDevice(self.wp_device):
                 self.mjw.set_const(self.m, self.d)
             self._graph = None  # captured launches hold the old constants' pointers
 
-    @property
-    def total_unstable(self) -> int:
-        return self._total_unstable
 
 
 def _ids(ids: torch.Tensor | np.ndarray, device: torch.device) -> torch.Tensor:
