@@ -182,19 +182,13 @@ class SimRobot:
             s.fell, s.fall_sim_s = True, d.time
 
     def _walkway_top_fn(self):
-        """The walkway's top at x along its centreline (as the evaluator measures falls: off the
-        path the pelvis ends far below it)."""
+        """The walkway's top at x along its centreline (as the evaluator measures falls)."""
         if self.terrain is None:
             return lambda x: 0.0
-        import torch
-
         from dbhl.terrain import TerrainQueries
 
         queries = TerrainQueries(self.terrain)
-
-        def top(x: float) -> float:
-            return float(queries.height(torch.tensor([[x, 0.0]], dtype=torch.float32))[0])
-        return top
+        return lambda x: float(queries.centreline_top(x))
 
     # ------------------------------------------------------------------ LowState
     def _read(self, name: str) -> np.ndarray:

@@ -102,11 +102,6 @@ class SimToSim:
         """(N, 2, dim) left and right foot sensor `left_<name>`, `right_<name>`."""
         return np.stack([self._sensor(f"left_{name}"), self._sensor(f"right_{name}")], 1)
 
-    def _path_top(self, x: np.ndarray) -> np.ndarray:
-        """The walkway's top height along its centreline (y = 0) at x."""
-        xy = torch.as_tensor(np.stack([x, np.zeros_like(x)], -1), dtype=torch.float32)
-        return self.queries.height(xy).numpy().astype(np.float64)
-
     def run(self, duration_s: float, speed: float, *, push: Push | None = None,
             record: bool = False, progress=None, on_step=None) -> EpisodeBatch:
         """Episodes of `duration_s` at the heading command `speed`. `on_step(t)` is called
@@ -181,9 +176,9 @@ class SimToSim:
         pos = self._sensor("pelvis_pos")
         r = quat_to_matrix(self._sensor("pelvis_quat"))
         tilt = r[:, 2, 2] < math.cos(MAX_TILT)
-        low = pos[:, 2] - self._path_top(pos[:, 0]) < MIN_BASE_HEIGHT
+        low = pos[:, 2] - self.queries.centreline_top(pos[:, 0]) < MIN_BASE_HEIGHT
         soles = self._feet("sole_pos")
-        tops = self._path_top(soles[..., 0].reshape(-1)).reshape(-1, 2)
+        tops = self.queries.centreline_top(soles[..., 0].reshape(-1)).reshape(-1, 2)
         off = (soles[..., 2] < tops - FOOT_DROP).any(1)
         finite = np.isfinite(pos).all(1)
         return tilt | low | off | ~finite
@@ -201,8 +196,8 @@ class SimToSim:
         soles = torch.as_tensor(self._feet("sole_pos"))
         contact = zmp_lib.foot_contact(contacts)
         force, torque = zmp_lib.ground_wrench(contacts)
-        ground = torch.as_tensor(self._path_top(soles[..., 0].reshape(-1).numpy())).reshape(
-            -1, 2).min(1).values
+        tops = self.queries.centreline_top(soles[..., 0].reshape(-1).numpy()).reshape(-1, 2)
+        ground = torch.as_tensor(tops).min(1).values
         return zmp_lib.zmp_distance(force, torque, soles, contact, ground_z=ground)
 
     def ground_wrench(self, world: int) -> tuple[torch.Tensor, torch.Tensor]:

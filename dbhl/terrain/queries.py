@@ -13,6 +13,7 @@ has x and y (the task's terrain probe) needs no (Q, 2) array at all (`height_xy`
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from dbhl.errors import DbhlError
@@ -129,6 +130,12 @@ class TerrainQueries:
         """Surface height at xy [..., 2] -> [...]; the pit floor's height off the walkway."""
         height, _, _ = self._surface(*self._split(xy))
         return height.reshape(xy.shape[:-1])
+
+    def centreline_top(self, x: np.ndarray | float) -> np.ndarray:
+        """The walkway's top along y = 0 (a named track's centreline) at x (array-like), as
+        float64 numpy: what a fall is measured against (off the path a body ends far below)."""
+        xs = torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=torch.float32)
+        return self.height_xy(xs, torch.zeros_like(xs)).cpu().numpy().astype(np.float64)
 
     def height_xy(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """`height` of points given as coordinate tensors x, y of one shape [...] -> [...]."""
