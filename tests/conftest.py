@@ -24,3 +24,36 @@ def home_state(model: mujoco.MjModel, n: int) -> tuple[torch.Tensor, ...]:
     return (torch.tensor(model.key_qpos[key]).repeat(n, 1),
             torch.zeros(n, model.nv, dtype=torch.float64),
             torch.tensor(model.key_ctrl[key]).repeat(n, 1))
+
+
+# One slide joint driven by a motor (force = the delayed ctrl), no gravity: the ctrl a backend
+# applied is read back from actuator_force.
+_DELAY_PROBE_XML = """<mujoco><option timestep="0.005" gravity="0 0 0"/><worldbody><body>
+<joint name="slide" type="slide" axis="1 0 0"/><geom size="0.1" mass="1"/></body></worldbody>
+<actuator><motor joint="slide" nsample="6" delay="0"/></actuator></mujoco>"""
+
+
+def applied_delays(make_backend_for, substeps: int, start_times: tuple[float, ...]
+                   ) -> dict[float, set[int]]:
+    """The delays (in physics steps) a backend applied over 100 steps started at each time, with
+    actuator_delay set by `actuator_delay_value(substeps)`: ctrl = the step's index, so the
+    applied force tells how many steps back the ctrl came from."""
+    from dbhl.sim.backend import actuator_delay_value
+
+    model = mujoco.MjModel.from_xml_string(_DELAY_PROBE_XML)
+    backend = make_backend_for(model)
+    backend.model_field("actuator_delay")[:] = actuator_delay_value(
+        torch.tensor([[substeps]]), model.opt.timestep).to(backend.dtype)
+    lags = {}
+    for t0 in start_times:
+        zero = torch.zeros(1, 1)
+        backend.reset(torch.arange(1), zero, zero, zero)
+        backend.data_field("time")[:] = t0
+        seen = set()
+        for step in range(120):
+            backend.ctrl[:] = float(step)
+            backend.step(1)
+            if step >= 20:  # the history holds only ctrl set since the reset
+                seen.add(round(step - float(backend.data_field("actuator_force")[0, 0])))
+        lags[t0] = seen
+    return lags

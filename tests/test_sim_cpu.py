@@ -158,3 +158,13 @@ def test_native_actuator_delay_holds_the_previous_target(model):
         previous = target
     torch.testing.assert_close(native.qpos, manual.qpos, atol=1e-9, rtol=0)
     assert not torch.allclose(native.qpos[0], native.qpos[3], atol=1e-6)  # the delay matters
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3, 4])
+def test_actuator_delay_value_applies_whole_steps_late_in_an_episode(substeps):
+    """The delay the randomizer writes is exactly `substeps` steps at any time in an episode."""
+    from conftest import applied_delays
+
+    lags = applied_delays(lambda m: CpuBackend(m, 1, nthread=1), substeps,
+                          (0.0, 8.0, 16.0, 19.0, 60.0))
+    assert lags == {t0: {substeps} for t0 in lags}

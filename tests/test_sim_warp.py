@@ -1,7 +1,7 @@
 """The MuJoCo Warp backend against the mujoco.batch backend, on Warp's CPU device (few worlds):
 the same trajectories from the same states and controls over 1 s, and the task's observations
-and reward terms. Skipped where mujoco-warp is not installed (CI does not install it: Warp
-compiles its CPU kernels for several minutes on a fresh 2-core machine)."""
+and reward terms; with the action delay, one control step at a time from the same states; the
+delay applied in whole steps late in an episode. Skipped where mujoco-warp is not installed."""
 
 from __future__ import annotations
 
@@ -18,6 +18,9 @@ N = 2
 # Warp runs in float32, mujoco.batch in float64; contacts make the difference grow with time.
 POS_TOL = 0.02  # m of pelvis position after 1 s
 JOINT_TOL = 0.05  # rad of any joint after 1 s
+# One control step (20 ms) from the same state, joint velocity of the worst joint per world:
+ONE_STEP_MEDIAN_TOL = 0.1  # rad/s
+ONE_STEP_P90_TOL = 0.4  # rad/s (a contact one engine has and the other not: up to ~4 rad/s)
 KINEMATIC_SENSORS = ("imu_quat", "imu_gyro", "pelvis_pos", "pelvis_quat", "pelvis_gyro",
                      "pelvis_linvel", "root_com", "root_linvel", "left_sole_pos",
                      "right_sole_pos")
@@ -68,9 +71,10 @@ def test_the_task_gives_the_same_observations_and_reward_terms():
     from dbhl.task.env import DbhlEnv
     from dbhl.task.registry import make_task_config
 
-    # per-world action delay (MuJoCo's actuator history) is off here: with it the two engines
-    # differ by ~1 rad/s of joint velocity after the first control step (a known gap of the
-    # Warp backend, docs/sim.md); everything else randomized is on
+    # Per world and over several steps the engines part ways at the first contact one has and
+    # the other not (float32 vs float64); this draw of 2 worlds meets none in 5 steps with the
+    # delay off, one with it on. The delay is compared step by step from the same states below
+    # (docs/sim.md); everything else randomized is on here.
     cfg = apply_overrides(make_task_config("dbhl", num_envs=N, track="flat_0.35"),
                           {"randomization.action_delay.enabled": "false"})
     envs = [DbhlEnv(cfg, training=False, backend=b) for b in ("cpu", "warp")]
@@ -101,3 +105,118 @@ def test_missing_gpu_is_a_one_line_error():
         pytest.skip("a CUDA device is present")
     with pytest.raises(DbhlError, match="no CUDA device"):
         resolve_device("cuda")
+
+
+# The engine's state as MuJoCo defines it, plus the solver's warm start and the delay buffers:
+# what a CPU batch needs to continue exactly where a Warp world is.
+_STATE_FIELDS = ("time", "qpos", "qvel", "act", "ctrl", "history", "qacc_warmstart",
+                 "xfrc_applied", "qfrc_applied")
+
+
+def _copy_state(warp, cpu, names: tuple[str, ...] = _STATE_FIELDS) -> None:
+    """Every Warp world's state into the matching world of a CPU backend (float32 -> float64)."""
+    import warp as wp
+
+    for name in names:
+        dst = cpu.batch.bind(name)
+        if dst.size:
+            dst[...] = wp.to_torch(getattr(warp.d, name)).double().numpy().reshape(dst.shape)
+    cpu.batch.forward()
+
+
+@pytest.mark.parametrize("delay", [True, False], ids=["delay", "no-delay"])
+def test_one_control_step_from_the_same_state_with_every_randomization(delay):
+    """Trajectories through contacts part ways (float32 vs float64), so this compares what each
+    engine does in one control step from the same state: before every step of the task on Warp,
+    its state (delay buffers included) is copied into a CPU batch holding the same per-world
+    model, and both step. A wrong delayed read (the undelayed target, a shifted sample) moves a
+    joint by kp x the target change ~ tens of N m and fails this by far."""
+    from dbhl.overrides import apply_overrides
+    from dbhl.sim.cpu import CpuBackend
+    from dbhl.task.env import DbhlEnv
+    from dbhl.task.registry import make_task_config
+
+    n, steps = 16, 12
+    cfg = apply_overrides(make_task_config("dbhl", num_envs=n, track="flat_0.35"),
+                          {"randomization.action_delay.enabled": str(delay).lower()})
+    env = DbhlEnv(cfg, training=False, backend="warp")
+    warp = env.sim
+    cpu = CpuBackend(warp.model, n)
+    for name, values in warp.per_world_fields.items():
+        cpu.model_field(name)[:] = values.double()
+    cpu.commit_model_fields()
+    if delay:  # the delay is drawn per world and reaches the engines
+        assert (cpu.model_field("actuator_delay") > 0).any()
+    errors = []
+    warp_step = warp.step
+
+    def step_both(substeps: int = 1):
+        _copy_state(warp, cpu)
+        cpu.step(substeps)
+        report = warp_step(substeps)
+        dqvel = (warp.qvel.double() - cpu.qvel)[:, 6:].abs().amax(dim=1)
+        errors.append(dqvel.numpy())
+        return report
+
+    warp.step = step_both
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(steps):
+        env.step(0.3 * torch.randn(n, 21, generator=gen))
+    errors = np.concatenate(errors)  # worst joint, per world and control step
+    assert errors.size == n * steps
+    # measured here (seeds 0-2, with or without the delay): median 0.03-0.045 rad/s, 90th
+    # percentile 0.10-0.20, 4-7 % of steps above 0.3 and single steps up to ~4 rad/s, where a
+    # contact exists in one engine and not the other
+    assert np.median(errors) < ONE_STEP_MEDIAN_TOL, np.round(errors, 3)
+    assert np.percentile(errors, 90) < ONE_STEP_P90_TOL, np.round(errors, 3)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3, 4])
+def test_delay_is_whole_steps_in_float32_time_late_in_an_episode(substeps):
+    """Warp keeps time in float32: a delay written as a whole number of steps was read one step
+    further back from t ~ 16 s on (docs/sim.md); the value the randomizer writes is not."""
+    from conftest import applied_delays
+
+    from dbhl.sim.warp import WarpBackend
+
+    lags = applied_delays(lambda m: WarpBackend(m, 1, device="cpu"), substeps,
+                          (0.0, 8.0, 16.0, 19.0, 60.0))
+    assert lags == {t0: {substeps} for t0 in lags}
+
+
+def test_the_task_with_the_delay_from_the_same_states():
+    """The task on both backends with every randomization on, the delay included, the CPU
+    physics restarted from Warp's state before every control step (the task writes its own
+    targets and disturbances, drawn from the same seed): each step's observations and reward
+    terms then differ by one control step of engine difference, small in most worlds."""
+    from dbhl.task.env import DbhlEnv
+    from dbhl.task.registry import make_task_config
+
+    n, steps = 16, 8
+    cfg = make_task_config("dbhl", num_envs=n, track="flat_0.35")
+    assert cfg.randomization.action_delay.enabled
+    cpu_env, warp_env = (DbhlEnv(cfg, training=False, backend=b) for b in ("cpu", "warp"))
+    cpu, warp = cpu_env.sim, warp_env.sim
+    cpu_step = cpu.step
+
+    def from_warps_state(substeps: int = 1):
+        _copy_state(warp, cpu, ("time", "qpos", "qvel", "act", "history", "qacc_warmstart"))
+        return cpu_step(substeps)
+
+    cpu.step = from_warps_state
+    gen = torch.Generator().manual_seed(0)
+    rewards_close = []
+    for _ in range(steps):
+        actions = 0.3 * torch.randn(n, 21, generator=gen)
+        obs_c, _, done_c, ex_c = cpu_env.step(actions)
+        obs_w, _, done_w, ex_w = warp_env.step(actions)
+        assert torch.equal(done_c, done_w)
+        worst = (obs_w["policy"] - obs_c["policy"]).abs().amax(dim=1)
+        # measured here: median 0.003-0.005; single worlds up to 0.15 (a contact event, which
+        # the observation's history then carries for a few steps)
+        assert worst.median() < 1e-2, worst
+        critic = (obs_w["critic"][:, :349] - obs_c["critic"][:, :349]).abs().amax(dim=1)
+        assert critic.median() < 1e-2, critic
+        tol = 5e-3 + 0.05 * ex_c["reward_terms"].abs()
+        rewards_close.append(((ex_w["reward_terms"] - ex_c["reward_terms"]).abs() <= tol).all(1))
+    assert torch.cat(rewards_close).float().mean() >= 0.9

@@ -172,6 +172,20 @@ def needs_setconst(names: set[str]) -> bool:
     return bool(names & _SETCONST_FIELDS)
 
 
+def actuator_delay_value(substeps: torch.Tensor, dt: float) -> torch.Tensor:
+    """The `actuator_delay` (s) that makes every backend apply the ctrl of exactly `substeps`
+    physics steps ago (0 = none).
+
+    MuJoCo reads a delayed ctrl at time t - delay with a zero-order hold over samples taken at
+    the steps' times. At a whole number of steps the read lands on a sample, and which side of
+    it depends on rounding: MuJoCo Warp keeps time in float32 and, from t ~ 16 s on (at dt
+    0.005), reads one sample further back — a 10 ms delay became 15 ms. Half a step less lands
+    between two samples, 2.5 ms from either, so both engines read the same one at any time.
+    """
+    delay = (substeps.to(torch.float64) - 0.5) * dt
+    return torch.where(substeps > 0, delay, torch.zeros_like(delay))
+
+
 def ctrl_history_columns(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     """For every actuator with delay samples: the columns of its sample values in the history
     buffer and its actuator index. An actuator's block is [user, head, nsample times, nsample

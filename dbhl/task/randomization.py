@@ -20,7 +20,7 @@ import torch
 from dbhl.errors import DbhlError, check_choice, check_range
 from dbhl.robot.build import ROOT, TORSO
 from dbhl.robot.figures import RobotFigures, load_figures
-from dbhl.sim.backend import SimBackend
+from dbhl.sim.backend import SimBackend, actuator_delay_value
 from dbhl.task.math import quat_rotate_inverse
 
 Range = tuple[float, float]
@@ -542,7 +542,7 @@ class Randomizer:
                                                                                  ipos.dtype)
             written = True
         if cfg.action_delay.enabled:  # MuJoCo's own actuator delay, per world, whole substeps
-            delay = (self.delay[ids].to(self.dtype) * self.dt).expand(-1, len(self._act))
+            delay = actuator_delay_value(self.delay[ids], self.dt).expand(-1, len(self._act))
             put(be.model_field("actuator_delay"), self._act, delay)
         if cfg.friction.enabled:
             value = self.friction[ids].expand(-1, len(self._geoms))
