@@ -7,8 +7,9 @@ STAMP := $(VENV)/.installed
 DDS_LIBDIR := /usr/lib/$(shell gcc -print-multiarch 2>/dev/null)
 DDS_HOME := $(VENV)/cyclonedds-home
 DDS_STAMP := $(VENV)/.deploy-installed
+GPU_STAMP := $(VENV)/.gpu-installed
 
-.PHONY: demo test lint bench clean deploy-deps
+.PHONY: demo test lint bench clean deploy-deps gpu-deps
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -26,6 +27,13 @@ $(DDS_STAMP): $(STAMP)
 	touch $(DDS_STAMP)
 
 deploy-deps: $(DDS_STAMP)
+
+# MuJoCo Warp (--backend warp); on a CPU machine its CPU device runs the parity tests
+$(GPU_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[dev,gpu]'
+	touch $(GPU_STAMP)
+
+gpu-deps: $(GPU_STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/dbhl demo --out out/demo

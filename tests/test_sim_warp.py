@@ -1,9 +1,12 @@
 """The MuJoCo Warp backend against the mujoco.batch backend, on Warp's CPU device (few worlds):
 the same trajectories from the same states and controls over 1 s, and the task's observations
 and reward terms; with the action delay, one control step at a time from the same states; the
-delay applied in whole steps late in an episode. Skipped where mujoco-warp is not installed."""
+delay applied in whole steps late in an episode. Skipped where mujoco-warp is not installed
+(CI installs it)."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -11,8 +14,10 @@ import torch
 
 from dbhl.sim.warp import warp_available
 
-pytestmark = pytest.mark.skipif(not warp_available(),
-                                reason="mujoco-warp not installed (pip install -e '.[gpu]')")
+# CI installs the extra and sets DBHL_REQUIRE_WARP=1: there a missing mujoco-warp fails
+pytestmark = pytest.mark.skipif(
+    not warp_available() and os.environ.get("DBHL_REQUIRE_WARP") != "1",
+    reason="mujoco-warp not installed (pip install -e '.[gpu]', or make gpu-deps)")
 
 N = 2
 # Warp runs in float32, mujoco.batch in float64; contacts make the difference grow with time.
@@ -220,3 +225,43 @@ def test_the_task_with_the_delay_from_the_same_states():
         tol = 5e-3 + 0.05 * ex_c["reward_terms"].abs()
         rewards_close.append(((ex_w["reward_terms"] - ex_c["reward_terms"]).abs() <= tol).all(1))
     assert torch.cat(rewards_close).float().mean() >= 0.9
+
+
+def test_a_world_out_of_constraint_rows_is_reset_as_unstable(capsys):
+    """Warp allocates constraint rows per world up front; a world that needs more has dropped
+    constraints (wrong physics): it is reported unstable, counted, and warned about once."""
+    from conftest import home_state
+
+    from dbhl.errors import DbhlError
+    from dbhl.scene import build_scene
+    from dbhl.sim.warp import WarpBackend
+
+    model = build_scene(sleep=False)
+    with pytest.raises(DbhlError, match="njmax"):
+        WarpBackend(model, 2, device="cpu", njmax=-1)
+    warp = WarpBackend(model, 2, device="cpu", njmax=8)  # standing on two feet needs ~32
+    qpos, qvel, ctrl = home_state(model, 2)
+    qpos[0, 2] += 1.0  # world 0 in the air: no contact
+    warp.reset(torch.arange(2), qpos, qvel, ctrl)
+    report = warp.step(1)
+    assert report.unstable.tolist() == [False, True] and warp.total_overflow == 1
+    assert warp.total_unstable == 1
+    assert "ran out of constraint rows (njmax=8)" in capsys.readouterr().err
+    warp.reset(torch.tensor([1]), qpos[1:] + torch.tensor([0, 0, 1.0] + [0] * (model.nq - 3)),
+               qvel[1:], ctrl[1:])  # the reset clears it
+    assert warp.step(1).num_unstable == 0
+
+
+def test_the_gpu_benchmark_runs_on_warps_cpu_device():
+    """benchmarks/gpu.sh's code, tiny, on Warp's CPU device: what a GPU session runs first."""
+    from dbhl.bench import gpu
+
+    rows = [gpu.task_rate(2, "cpu", steps=3, warmup=1)]
+    train = gpu.train_rate(2, "cpu", iterations=1)
+    floor = gpu.cpu_floor(num_worlds=2, control_steps=5)
+    for r in rows + [train, floor]:
+        assert r["env_steps_per_s"] > 0
+    assert rows[0]["physics_env_steps_per_s"] > 0 and rows[0]["overflow"] == 0
+    table = gpu.format_table({"device": "Warp CPU device", "cpu_floor": floor, "task": rows,
+                              "train": train})
+    assert "| task, random actions | 2 |" in table and "PPO end to end" in table

@@ -135,6 +135,7 @@ def test_checkpoints_are_atomic_and_bad_ones_are_one_line_errors(tmp_path):
     (["train", "--learner.algorithm.gamma", "abc"], "not a valid float"),
     (["train", "--bogus", "1"], "unknown option '--bogus'"),
     (["export", "/no/such/run", "--out", "x"], "neither a run directory"),
+    (["train", "--device", "banana", "--num-envs", "2"], "unknown device 'banana'"),
 ])
 def test_bad_train_input_is_one_line(argv, message, capsys):
     assert main(argv) == 2
@@ -151,3 +152,26 @@ def test_resume_of_another_tasks_run_or_with_new_overrides_is_refused(tmp_path, 
     assert "its own config" in capsys.readouterr().err
     with pytest.raises(DbhlError, match="already holds a run"):
         TrainingRun.start(_tiny_settings(), tmp_path / "r")
+
+
+def test_warp_backend_without_the_extra_is_one_line(tmp_path, monkeypatch, capsys):
+    """`--backend warp` where mujoco-warp / warp-lang are not installed (made so here, whatever
+    this machine has): one line naming the packages and how to install them."""
+    import dbhl.sim.warp
+
+    monkeypatch.setattr(dbhl.sim.warp, "warp_available", lambda: False)
+    assert main(["train", "--backend", "warp", "--device", "cuda", "--num-envs", "2",
+                 "--max-iterations", "1", "--run-dir", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "mujoco-warp and warp-lang" in err and "pip install -e '.[gpu]'" in err
+    assert "\n" not in err and "Traceback" not in err
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine's torch has a CUDA device")
+def test_cuda_device_without_one_is_one_line(tmp_path, capsys):
+    assert main(["train", "--device", "cuda", "--num-envs", "2", "--max-iterations", "1",
+                 "--run-dir", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "device 'cuda'" in err and "has no CUDA device" in err and "--device cpu" in err
+    assert "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "r").exists()  # nothing left to block the retry

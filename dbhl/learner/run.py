@@ -139,10 +139,12 @@ class TrainingRun:
                 device = f"cuda:{int(os.getenv('LOCAL_RANK', '0'))}"
             write = write and self.rank == 0
         config = resolved_config(self.task_cfg, self.learner_cfg)
-        config_path = self.run_dir / CONFIG_FILE
-        if write:
-            self._write_recipe(config, config_path, resuming=checkpoint is not None)
+        # the env first: a start that fails on bad input (device, backend, terrain) leaves no
+        # run directory behind to block the corrected retry
         self.env = DbhlEnv(self.task_cfg, device=device, backend=settings.backend)
+        if write:
+            self._write_recipe(config, self.run_dir / CONFIG_FILE,
+                               resuming=checkpoint is not None)
         train_cfg = self.learner_cfg.to_rsl_rl()
         train_cfg["run_name"] = self.run_dir.name
         quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(

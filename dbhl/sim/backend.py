@@ -154,6 +154,12 @@ class SimBackend(abc.ABC):
         """Unstable worlds reported since the backend was made."""
         return self._total_unstable
 
+    @property
+    def total_overflow(self) -> int:
+        """Worlds that ran out of preallocated constraint rows or contacts (MuJoCo Warp; never
+        on mujoco.batch, which grows them), counted among the unstable ones."""
+        return getattr(self, "_total_overflow", 0)
+
 
 def check_num_worlds(num_worlds: int) -> int:
     if int(num_worlds) < 1:

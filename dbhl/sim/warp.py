@@ -14,6 +14,7 @@ Install with the extra: `pip install -e '.[gpu]'` (mujoco-warp, warp-lang).
 from __future__ import annotations
 
 import importlib.util
+import sys
 
 import mujoco
 import numpy as np
@@ -30,8 +31,15 @@ from dbhl.sim.backend import (
     needs_setconst,
 )
 
-_MISSING = ("backend 'warp' needs mujoco-warp and warp-lang: pip install -e '.[gpu]' "
+MISSING_EXTRA = ("backend 'warp' needs mujoco-warp and warp-lang: pip install -e '.[gpu]' "
             "(or use --backend cpu)")
+
+
+# Warp allocates constraint rows and contacts per world up front (mujoco.batch grows them):
+# standing takes 8 contacts / 32 rows, a robot lying on the terrain needed 112 rows; Warp's own
+# guess for this model is 96 rows. A world that runs out is reported unstable (_health).
+DEFAULT_NJMAX = 256
+DEFAULT_NCONMAX = 64
 
 
 def warp_available() -> bool:
@@ -40,7 +48,7 @@ def warp_available() -> bool:
 
 def _import():
     if not warp_available():
-        raise DbhlError(_MISSING)
+        raise DbhlError(MISSING_EXTRA)
     import mujoco_warp as mjw
     import warp as wp
 
@@ -68,8 +76,9 @@ class WarpBackend(SimBackend):
     """num_worlds worlds of `model` on MuJoCo Warp on `device` ("cuda[:i]" or "cpu")."""
 
     def __init__(self, model: mujoco.MjModel, num_worlds: int, *, device: str = "cuda",
-                 graph: bool | None = None, max_qvel: float = 1e3, nconmax: int | None = None,
-                 njmax: int | None = None, nthread: int = 0) -> None:
+                 graph: bool | None = None, max_qvel: float = 1e3,
+                 nconmax: int = DEFAULT_NCONMAX, njmax: int = DEFAULT_NJMAX,
+                 nthread: int = 0) -> None:
         wp, mjw = _import()
         self.wp, self.mjw = wp, mjw
         self.model = model
@@ -78,25 +87,34 @@ class WarpBackend(SimBackend):
         self.device = torch.device(self.wp_device)
         self.dtype = torch.float32
         self._max_qvel = max_qvel
+        # no forward pass here: put_data would size against the contacts of qpos0 (the robot
+        # sunk into the floor: 24 contacts); the first reset computes the state's own
         data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
         with wp.ScopedDevice(self.wp_device):
             try:
                 self.m = mjw.put_model(model, batch_sizes={f: n for f in RANDOMIZABLE_FIELDS})
             except NotImplementedError as err:
                 raise DbhlError(f"MuJoCo Warp cannot simulate this model: {err}") from None
-            self.d = mjw.put_data(model, data, nworld=n, nconmax=nconmax, njmax=njmax)
+            try:
+                self.d = mjw.put_data(model, data, nworld=n, nconmax=nconmax, njmax=njmax)
+            except ValueError as err:  # e.g. "njmax overflow (njmax must be >= 32)"
+                raise DbhlError(f"MuJoCo Warp cannot allocate the worlds: {err} "
+                                "(--env.sim.njmax / --env.sim.nconmax)") from None
+        # Warp would print from a kernel at every overflowing step; _health reports instead
+        self.m.opt.warn_overflow = 0
         t = wp.to_torch
         d = self.d
         self._qpos, self._qvel, self._ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
         self._xfrc, self._qfrc = t(d.xfrc_applied), t(d.qfrc_applied)
         self._sensordata, self._warmstart = t(d.sensordata), t(d.qacc_warmstart)
         self._history = t(d.history) if model.nhistory else None
+        self._overflow = t(d.overflow)  # per world, sticky until the world's reset
         self._history_cols, self._history_act = ctrl_history_columns(model)
         self._qpos0 = torch.as_tensor(model.qpos0, dtype=self.dtype, device=self.device)
         self._fields: dict[str, torch.Tensor] = {}
         self._model_fields: dict[str, torch.Tensor] = {}
         self._total_unstable = 0
+        self._total_overflow = 0
         self._graph = None
         self._graph_substeps = None
         self._use_graph = self.wp_device.startswith("cuda") if graph is None else graph
@@ -139,6 +157,16 @@ class WarpBackend(SimBackend):
         qvel = self._qvel
         bad = ~(qvel.abs() <= self._max_qvel).all(dim=1)  # catches NaN too
         bad |= ~torch.isfinite(self._qpos).all(dim=1)
+        overflow = self._overflow != 0  # constraints or contacts dropped: wrong physics
+        n_overflow = int(overflow.sum())
+        if n_overflow:
+            if not self._total_overflow:
+                print(f"warning: MuJoCo Warp ran out of constraint rows (njmax={self.d.njmax}) "
+                      f"or contacts (nconmax {self.d.naconmax // self.num_worlds}) in "
+                      f"{n_overflow} world(s); they are reset as unstable (raise "
+                      "--env.sim.njmax / --env.sim.nconmax if it repeats)", file=sys.stderr)
+            self._total_overflow += n_overflow
+            bad |= overflow
         n = int(bad.sum())
         self._total_unstable += n
         return StepReport(unstable=bad, num_unstable=n)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from dbhl.errors import DbhlError, check_range
+from dbhl.sim.warp import DEFAULT_NCONMAX, DEFAULT_NJMAX
 from dbhl.task.observations import ObservationConfig
 from dbhl.task.randomization import RandomizationConfig
 from dbhl.terrain.config import GridConfig
@@ -25,11 +26,17 @@ class SimConfig:
     timestep: float = 0.005  # s, physics step
     substeps: int = 4  # physics steps per control step: 50 Hz control
     nthread: int = 0  # CPU backend threads (0: all cores)
+    # MuJoCo Warp only: constraint rows and contacts allocated per world (dbhl.sim.warp); a
+    # world that runs out is reset as unstable and counted (Sim/overflow_total)
+    njmax: int = DEFAULT_NJMAX
+    nconmax: int = DEFAULT_NCONMAX
 
     def __post_init__(self) -> None:
         check_range("sim.timestep", self.timestep, 0.0, 0.1, low_open=True)
         check_range("sim.substeps", self.substeps, 1, 1000)
         check_range("sim.nthread", self.nthread, 0, 1024)
+        check_range("sim.njmax", self.njmax, 1, 100_000)
+        check_range("sim.nconmax", self.nconmax, 1, 100_000)
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from dbhl.robot.build import TORSO, TOUCH_SENSORS, default_joint_angles
 from dbhl.robot.config import RobotModelConfig
 from dbhl.robot.figures import load_figures
 from dbhl.scene import build_scene, home_qpos
-from dbhl.sim import make_backend
+from dbhl.sim import check_device, make_backend
 from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
@@ -76,7 +76,7 @@ class DbhlEnv(VecEnv):
         if cfg.num_envs < 1:
             raise DbhlError(f"num_envs={cfg.num_envs} is out of range; allowed: >= 1")
         self.cfg, self.training = cfg, training
-        self.device = torch.device(device)
+        self.device = check_device(device, backend)
         self.step_threads: int | None = 1 if backend == "cpu" and self.device.type == "cpu" \
             else None
         self.dtype = torch.float32
@@ -90,7 +90,8 @@ class DbhlEnv(VecEnv):
                                  RobotModelConfig(timestep=cfg.sim.timestep),
                                  sleep=backend != "warp")  # Warp: no per-tree sleep policy
         self.sim = make_backend(backend, self.model, self.num_envs, nthread=cfg.sim.nthread,
-                                device=str(self.device))
+                                device=str(self.device), njmax=cfg.sim.njmax,
+                                nconmax=cfg.sim.nconmax)
         self.queries = TerrainQueries(self.terrain, device=self.device, dtype=self.dtype)
         self.reader = StateReader(self.model, self.device, self.dtype)
         hs = cfg.observations.height_scan
@@ -337,6 +338,7 @@ class DbhlEnv(VecEnv):
         log["Episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
         log["Sim/unstable_worlds"] = float(unstable)
         log["Sim/unstable_total"] = float(self.unstable_total)
+        log["Sim/overflow_total"] = float(self.sim.total_overflow)
 
     def _refresh(self, ids: torch.Tensor) -> None:
         """Read the state after resetting worlds `ids`; only their terrain probe is recomputed
