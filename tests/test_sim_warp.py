@@ -125,12 +125,25 @@ def _copy_state(warp, cpu, names: tuple[str, ...] = _STATE_FIELDS) -> None:
     for name in names:
         dst = cpu.batch.bind(name)
         if dst.size:
-            dst[...] = wp.to_torch(getattr(warp.d, name)).double().numpy().reshape(dst.shape)
+            src = wp.to_torch(getattr(warp.d, name)).double().cpu().numpy()
+            dst[...] = src.reshape(dst.shape)
     cpu.batch.forward()
 
 
+def _cuda_available() -> bool:
+    import warp as wp
+
+    wp.init()
+    return bool(wp.is_cuda_available()) and torch.cuda.is_available()
+
+
+needs_cuda = pytest.mark.skipif("not _cuda_available()",
+                                reason="no CUDA device for both Warp and torch here")
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=needs_cuda)])
 @pytest.mark.parametrize("delay", [True, False], ids=["delay", "no-delay"])
-def test_one_control_step_from_the_same_state_with_every_randomization(delay):
+def test_one_control_step_from_the_same_state_with_every_randomization(delay, device):
     """Trajectories through contacts part ways (float32 vs float64), so this compares what each
     engine does in one control step from the same state: before every step of the task on Warp,
     its state (delay buffers included) is copied into a CPU batch holding the same per-world
@@ -144,11 +157,11 @@ def test_one_control_step_from_the_same_state_with_every_randomization(delay):
     n, steps = 16, 12
     cfg = apply_overrides(make_task_config("dbhl", num_envs=n, track="flat_0.35"),
                           {"randomization.action_delay.enabled": str(delay).lower()})
-    env = DbhlEnv(cfg, training=False, backend="warp")
+    env = DbhlEnv(cfg, training=False, backend="warp", device=device)
     warp = env.sim
     cpu = CpuBackend(warp.model, n)
     for name, values in warp.per_world_fields.items():
-        cpu.model_field(name)[:] = values.double()
+        cpu.model_field(name)[:] = values.double().cpu()
     cpu.commit_model_fields()
     if delay:  # the delay is drawn per world and reaches the engines
         assert (cpu.model_field("actuator_delay") > 0).any()
@@ -159,14 +172,14 @@ def test_one_control_step_from_the_same_state_with_every_randomization(delay):
         _copy_state(warp, cpu)
         cpu.step(substeps)
         report = warp_step(substeps)
-        dqvel = (warp.qvel.double() - cpu.qvel)[:, 6:].abs().amax(dim=1)
+        dqvel = (warp.qvel.double().cpu() - cpu.qvel)[:, 6:].abs().amax(dim=1)
         errors.append(dqvel.numpy())
         return report
 
     warp.step = step_both
     gen = torch.Generator().manual_seed(0)
     for _ in range(steps):
-        env.step(0.3 * torch.randn(n, 21, generator=gen))
+        env.step((0.3 * torch.randn(n, 21, generator=gen)).to(env.device))
     errors = np.concatenate(errors)  # worst joint, per world and control step
     assert errors.size == n * steps
     # measured here (seeds 0-2, with or without the delay): median 0.03-0.045 rad/s, 90th
@@ -265,3 +278,31 @@ def test_the_gpu_benchmark_runs_on_warps_cpu_device():
     table = gpu.format_table({"device": "Warp CPU device", "cpu_floor": floor, "task": rows,
                               "train": train})
     assert "| task, random actions | 2 |" in table and "PPO end to end" in table
+
+
+@needs_cuda
+def test_cuda_graph_replays_the_same_physics():
+    """The captured substep loop (CUDA graph) against the same launches one by one, also after
+    set_const (which makes the graph be captured again)."""
+    from conftest import home_state
+
+    from dbhl.scene import build_scene
+    from dbhl.sim.warp import WarpBackend
+
+    model = build_scene(sleep=False)
+    n = 64
+    graphed, plain = (WarpBackend(model, n, device="cuda", graph=g) for g in (True, False))
+    qpos, qvel, ctrl = (t.cuda() for t in home_state(model, n))
+    gen = torch.Generator(device="cuda").manual_seed(0)
+    for b in (graphed, plain):
+        b.reset(torch.arange(n, device="cuda"), qpos, qvel, ctrl)
+    for k in range(50):
+        if k == 25:  # heavier torsos: set_const, a new capture
+            for b in (graphed, plain):
+                b.model_field("body_mass")[:, 1] *= 1.2
+                b.commit_model_fields()
+        targets = ctrl + 0.1 * torch.randn(ctrl.shape, generator=gen, device="cuda")
+        for b in (graphed, plain):
+            b.ctrl[:] = targets
+            assert b.step(4).num_unstable == 0
+    torch.testing.assert_close(graphed.qpos, plain.qpos, atol=1e-4, rtol=0)
