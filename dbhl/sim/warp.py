@@ -49,10 +49,13 @@ def warp_available() -> bool:
 def _import():
     if not warp_available():
         raise DbhlError(MISSING_EXTRA)
-    import mujoco_warp as mjw
     import warp as wp
 
+    # before mujoco_warp's import initializes Warp: no banner, no line per kernel module loaded
     wp.config.quiet = True
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+    import mujoco_warp as mjw
+
     return wp, mjw
 
 
