@@ -32,10 +32,9 @@ def check_device(device: str | torch.device, backend: str = "cpu") -> torch.devi
     cannot use here (a CPU build of torch, no NVIDIA driver/GPU, an index past the last GPU)."""
     check_choice("backend", backend, BACKENDS)
     if backend == "warp":
-        from dbhl.sim import warp
+        from dbhl.sim.warp import require_warp
 
-        if not warp.warp_available():
-            raise DbhlError(warp.MISSING_EXTRA)
+        require_warp()
     try:
         dev = torch.device(device)
     except (RuntimeError, TypeError):

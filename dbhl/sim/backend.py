@@ -60,6 +60,7 @@ class SimBackend(abc.ABC):
     _sensordata: torch.Tensor
     _model_fields: dict[str, torch.Tensor]
     _total_unstable: int
+    _total_overflow: int = 0  # only MuJoCo Warp preallocates (and can run out)
 
     # ---- batched state: live tensors, writes take effect at the next step ----
     @property
@@ -158,7 +159,7 @@ class SimBackend(abc.ABC):
     def total_overflow(self) -> int:
         """Worlds that ran out of preallocated constraint rows or contacts (MuJoCo Warp; never
         on mujoco.batch, which grows them), counted among the unstable ones."""
-        return getattr(self, "_total_overflow", 0)
+        return self._total_overflow
 
 
 def check_num_worlds(num_worlds: int) -> int:

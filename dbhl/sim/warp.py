@@ -31,7 +31,7 @@ from dbhl.sim.backend import (
     needs_setconst,
 )
 
-MISSING_EXTRA = ("backend 'warp' needs mujoco-warp and warp-lang: pip install -e '.[gpu]' "
+_MISSING = ("backend 'warp' needs mujoco-warp and warp-lang: pip install -e '.[gpu]' "
             "(or use --backend cpu)")
 
 
@@ -46,9 +46,14 @@ def warp_available() -> bool:
     return all(importlib.util.find_spec(m) is not None for m in ("warp", "mujoco_warp"))
 
 
-def _import():
+def require_warp() -> None:
+    """A one-line error naming the extra where mujoco-warp or warp-lang is not installed."""
     if not warp_available():
-        raise DbhlError(MISSING_EXTRA)
+        raise DbhlError(_MISSING)
+
+
+def _import():
+    require_warp()
     import warp as wp
 
     # before mujoco_warp's import initializes Warp: no banner, no line per kernel module loaded
