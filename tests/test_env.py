@@ -39,8 +39,10 @@ def test_vecenv_contract(env):
 def test_every_default_reward_term_has_a_weight_and_a_function():
     assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
     assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
-    assert all(w != 0 for w in DEFAULT_WEIGHTS.values())
-    assert len(DEFAULT_WEIGHTS) == 21  # Table III: 3 task + 8 gait + 9 regularization; + alive
+    # Table III: 3 task + 8 gait + 9 regularization, all on; + alive (off) and termination
+    assert len(DEFAULT_WEIGHTS) == 22
+    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["alive"]
+    assert DEFAULT_WEIGHTS["termination"] < 0
 
 
 def test_reward_terms_carry_signal_in_a_random_rollout(env):

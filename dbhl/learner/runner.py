@@ -18,7 +18,9 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import signal
 import statistics
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -133,6 +135,7 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         began = time.monotonic()
         it = start_it
         try:
+            handlers = _interrupt_on_signals()
             while it < total_it:
                 obs = self._iteration(it, start_it, total_it, obs)
                 it += 1
@@ -145,8 +148,9 @@ class VectorOnPolicyRunner(OnPolicyRunner):
                 if max_seconds is not None and time.monotonic() - began >= max_seconds:
                     break
         except KeyboardInterrupt:
-            print(f"\ninterrupted at iteration {it}; saving a checkpoint")
+            _say(f"\ninterrupted at iteration {it}; saving a checkpoint")
         finally:
+            _restore_signals(locals().get("handlers", {}))
             if bar is not None:
                 bar.close()
             if self.logger.writer is not None and it > start_it:
@@ -220,6 +224,9 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         levels = getattr(self.env, "env_levels", None)
         if isinstance(levels, torch.Tensor):
             state["env_levels"] = levels.detach().cpu().clone()
+        curriculum = getattr(self.env, "curriculum", None)
+        if curriculum is not None:
+            state["training_level"] = float(curriculum.level)
         return state
 
     def _restore_run_state(self, infos: dict[str, Any]) -> None:
@@ -229,6 +236,37 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         restore = getattr(self.env, "restore_levels", None)
         if isinstance(levels, torch.Tensor) and restore is not None:
             restore(levels)
+        level = infos.get("training_level")
+        restore_level = getattr(self.env, "restore_training_level", None)
+        if isinstance(level, float) and restore_level is not None:
+            restore_level(level)
+
+
+def _interrupt_on_signals() -> dict:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in the loop, so both save a checkpoint: SIGTERM
+    is what timeouts, containers and schedulers send, and a job a non-interactive shell starts in
+    the background inherits SIGINT ignored. Returns the previous handlers (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, interrupt)
+    return previous
+
+
+def _restore_signals(previous: dict) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+def _say(text: str) -> None:
+    """Print, but a closed stdout (`| tee` killed by the same Ctrl-C) must not stop the save."""
+    with contextlib.suppress(OSError, ValueError):
+        print(text, flush=True)
 
 
 def _progress_bar(start: int, total: int):

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from dbhl.errors import DbhlError, check_range
+from dbhl.errors import DbhlError, check_choice, check_range
 from dbhl.sim.warp import DEFAULT_NCONMAX, DEFAULT_NJMAX
+from dbhl.task.curriculum import TrainingCurriculumConfig
 from dbhl.task.observations import ObservationConfig
 from dbhl.task.randomization import RandomizationConfig
 from dbhl.terrain.config import GridConfig
@@ -77,7 +78,7 @@ class TerminationConfig:
 @dataclass(frozen=True)
 class CurriculumConfig:
     enabled: bool = True
-    max_init_level: int = 5  # new worlds start on levels 0..max_init_level
+    max_init_level: int = 2  # new worlds start on levels 0..max_init_level (widths 1.0-0.92 m)
     grid: GridConfig = field(default_factory=GridConfig)
 
 
@@ -87,13 +88,15 @@ class ResetConfig:
 
 
 # Weights are multiplied by the control dt (legged_gym convention), so they read per second.
+# Tracking is the largest positive term and a fall costs a one-off termination penalty instead
+# of a per-second alive bonus: with alive at 4/s standing still out-earned walking (docs/task.md).
 DEFAULT_WEIGHTS: dict[str, float] = {
     # task
-    "lin_vel_tracking": 1.5,
-    "ang_vel_tracking": 0.5,
+    "lin_vel_tracking": 2.0,
+    "ang_vel_tracking": 1.0,
     "low_speed": -0.5,
     # gait
-    "zmp": 1.0,
+    "zmp": 0.5,
     "feet_air_time": 1.0,
     "feet_contact": 0.3,
     "feet_separation": -10.0,
@@ -102,7 +105,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "base_height": -10.0,
     "feet_edge_distance": -20.0,
     # regularization
-    "angular_momentum": 0.5,
+    "angular_momentum": 0.25,
     "orientation": -1.0,
     "base_acceleration": -0.002,
     "action_smoothness": -0.01,
@@ -111,9 +114,12 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "joint_velocity": -1e-3,
     "joint_position_limit": -5.0,
     "collision": -1.0,
-    # survival (not in Table III; see rewards.alive)
-    "alive": 4.0,
+    # survival (not in Table III; see rewards.alive and rewards.termination)
+    "alive": 0.0,
+    "termination": -200.0,
 }
+
+AIR_TIME_MODES: tuple[str, ...] = ("single_stance", "touchdown")
 
 
 @dataclass(frozen=True)
@@ -123,6 +129,10 @@ class RewardConfig:
     zmp_scale: float = 0.05  # r_zmp = exp(-d / 0.05) (paper Eq. 7)
     angular_momentum_scale: float = 5.0  # r_AM = exp(-|L| / 5) (paper Eq. 8)
     air_time_target: float = 0.4  # s
+    # "single_stance": while one foot is up, the shorter of the two feet's current phase
+    # times, clipped at the target (a positive, dense term: any step pays); "touchdown":
+    # legged_gym's (air time - target) at each touch-down (short first steps are penalized)
+    air_time_mode: str = "single_stance"
     swing_height: float = 0.08  # m of sole above the terrain at mid-swing (Unitree RL Gym)
     base_height_target: float = 1.0  # m above the terrain under the pelvis
     feet_min_separation: float = 0.10  # m lateral, in the base frame (soles are 0.086 wide)
@@ -136,6 +146,7 @@ class RewardConfig:
     def __post_init__(self) -> None:
         for name in ("tracking_sigma", "zmp_scale", "angular_momentum_scale"):
             check_range(f"rewards.{name}", getattr(self, name), 0.0, 1e6, low_open=True)
+        check_choice("rewards.air_time_mode", self.air_time_mode, AIR_TIME_MODES)
 
 
 @dataclass(frozen=True)
@@ -149,6 +160,8 @@ class TaskConfig:
     commands: CommandConfig = field(default_factory=CommandConfig)
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    training_curriculum: TrainingCurriculumConfig = field(
+        default_factory=TrainingCurriculumConfig)
     reset: ResetConfig = field(default_factory=ResetConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)

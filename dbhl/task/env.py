@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from rsl_rl.env import VecEnv
@@ -25,6 +25,7 @@ from dbhl.sim import check_device, make_backend
 from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
+from dbhl.task.curriculum import TrainingCurriculum, lerp_pair
 from dbhl.task.math import wrap_angle
 from dbhl.task.observations import height_scan_coords, height_scan_points
 from dbhl.task.observe import make_observations
@@ -129,6 +130,8 @@ class DbhlEnv(VecEnv):
         self.targets = self.default_q.repeat(n, 1)
         self.command = torch.zeros(n, 3, **f32)
         self.air_time = torch.zeros(n, 2, **f32)
+        self.contact_time = torch.zeros(n, 2, **f32)
+        self.episode_vx = torch.zeros(n, **f32)  # sum of forward speeds (yaw frame) this episode
         self.was_contact = torch.zeros(n, 2, dtype=torch.bool, device=device)
         self.prev_base_vel = torch.zeros(n, 3, **f32)
         self.prev_qd = torch.zeros(n, 27, **f32)
@@ -150,14 +153,24 @@ class DbhlEnv(VecEnv):
         missing = [k for k in self.reward_names if k not in REWARD_TERMS]
         if missing:
             raise DbhlError(f"unknown reward terms {missing}; allowed: {', '.join(REWARD_TERMS)}")
-        self.reward_weights = torch.tensor([cfg.rewards.weights[k] for k in self.reward_names],
-                                           **f32)
+        self.base_reward_weights = torch.tensor(
+            [cfg.rewards.weights[k] for k in self.reward_names], **f32)
+        self.reward_weights = self.base_reward_weights.clone()
+        tc = cfg.training_curriculum
+        self._penalty_cols = torch.tensor(
+            [i for i, k in enumerate(self.reward_names)
+             if k in tc.penalty_terms and cfg.rewards.weights[k] < 0], device=device,
+            dtype=torch.long)
         self.episode_sums = torch.zeros(n, len(self.reward_names), **f32)
         self.unstable_total = 0
 
         self.randomizer = Randomizer(self.sim, cfg.randomization, figs,
                                      seed=cfg.seed, decimation=cfg.sim.substeps)
         self.observations = make_observations(cfg.observation_set, self)
+        # evaluation runs the task as configured: s = 1
+        self.curriculum = TrainingCurriculum(
+            tc if training else replace(tc, enabled=False), self.max_episode_length)
+        self._apply_curriculum()
         self.extras: dict = {"log": {}}
         self._reset(torch.arange(n, device=device))
         self.state = self.reader.read(self.sim)
@@ -187,6 +200,8 @@ class DbhlEnv(VecEnv):
         self.episode_length_buf += 1
         self.state = state = self.reader.read(self.sim)
         ctx = self._reward_context(state)
+        terminated, time_out, reasons = self._terminations(state)
+        ctx.terminated = terminated
         terms = torch.stack([REWARD_TERMS[k](ctx) for k in self.reward_names], dim=1)
         terms = torch.nan_to_num(terms, nan=0.0, posinf=0.0, neginf=0.0)
         terms[unstable] = 0.0
@@ -195,10 +210,12 @@ class DbhlEnv(VecEnv):
         if self.cfg.rewards.only_positive:
             reward = torch.clamp(reward, min=0.0)
         self.episode_sums += weighted
+        self.episode_vx += ctx.body_vel_yaw[:, 0]
 
-        terminated, time_out = self._terminations(state, ctx)
-        terminated |= unstable
+        reasons["unstable"] = unstable
+        terminated = terminated | unstable
         dones = terminated | time_out
+        reasons["time_out"] = time_out
         self.extras = {
             "time_outs": time_out.to(self.dtype),
             "reward_terms": weighted,
@@ -209,9 +226,13 @@ class DbhlEnv(VecEnv):
         }
         reset_ids = dones.nonzero(as_tuple=False).flatten()
         if len(reset_ids):
-            self._log_episodes(reset_ids, int(unstable.sum()))
+            self._log_episodes(reset_ids, int(unstable.sum()), reasons)
+            self.curriculum.episodes_ended(int(self.episode_length_buf[reset_ids].sum()),
+                                           len(reset_ids))
             self._reset(reset_ids)
             self._refresh(reset_ids)
+        if self.curriculum.step():
+            self._apply_curriculum()
         self._obs = self.observations.compute(self.state, reset_ids=reset_ids)
         return self._obs, reward, dones.to(self.dtype), self.extras
 
@@ -234,6 +255,8 @@ class DbhlEnv(VecEnv):
         self.air_time += self.dt
         air_at_touchdown = self.air_time * first
         self.air_time = torch.where(contact, torch.zeros_like(self.air_time), self.air_time)
+        self.contact_time = torch.where(contact, self.contact_time + self.dt,
+                                        torch.zeros_like(self.contact_time))
         self.was_contact = contact
 
         probe = self.probe(s)
@@ -261,7 +284,8 @@ class DbhlEnv(VecEnv):
             base_height=s.base_pos[:, 2] - base_ground, edge_distance=edge,
             zmp_distance=self._zmp.distance, angmom_base=l_base, base_acc=base_acc,
             body_vel_yaw=vel_yaw, episode_time=self.episode_length_buf.to(self.dtype) * self.dt,
-            joint_acc=joint_acc)
+            joint_acc=joint_acc, air_time_now=self.air_time.clone(),
+            contact_time=self.contact_time.clone())
 
     def _yaw_rate_command(self, yaw: torch.Tensor) -> torch.Tensor:
         """clip(0.5 * heading error to +x, ±1 rad/s): keep facing along the path."""
@@ -269,19 +293,22 @@ class DbhlEnv(VecEnv):
         return torch.clamp(c.heading_gain * wrap_angle(-yaw), -c.max_yaw_rate, c.max_yaw_rate)
 
     # ------------------------------------------------------------------ terminations
-    def _terminations(self, s: RobotState, ctx: RewardContext
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _terminations(self, s: RobotState
+                      ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """(terminated, time-out, each reason's (N,) flags); a fall is never a time-out."""
         t = self.cfg.terminations
         tilt = s.projected_gravity[:, 2] > -math.cos(t.max_tilt)
         probe = self.probe(s)  # the walkway's top along the tile's centreline
         low = s.base_pos[:, 2] - probe.base_ref < t.min_base_height
         off_path = (s.sole_pos[:, :, 2] < probe.sole_ref - t.foot_drop).any(dim=1)
         non_finite = ~torch.isfinite(s.base_pos).all(dim=1)
-        terminated = tilt | low | off_path | non_finite
-        if t.body_contact_ends:  # knees and thighs may touch (the collision penalty), not these
-            terminated |= (s.touches[:, self.fall_touch_ids] > 0).any(dim=1)
+        body = (s.touches[:, self.fall_touch_ids] > 0).any(dim=1) if t.body_contact_ends \
+            else torch.zeros_like(tilt)  # knees and thighs may touch (the collision penalty)
+        terminated = tilt | low | off_path | non_finite | body
         time_out = self.episode_length_buf >= self.max_episode_length
-        return terminated, time_out & ~terminated
+        reasons = {"tilt": tilt, "height": low, "off_path": off_path, "body_contact": body,
+                   "non_finite": non_finite}
+        return terminated, time_out & ~terminated, reasons
 
     # ------------------------------------------------------------------ resets
     def _reset(self, ids: torch.Tensor) -> None:
@@ -298,13 +325,13 @@ class DbhlEnv(VecEnv):
         ctrl = self.default_q.repeat(n, 1)
         self.randomizer.reset(ids.to(self.randomizer.device))
         self.sim.reset(ids.cpu(), qpos.cpu(), qvel.cpu(), ctrl.cpu())
-        c = self.cfg.commands
-        lo = torch.tensor([c.vx[0], c.vy[0]], **f32)
-        hi = torch.tensor([c.vx[1], c.vy[1]], **f32)
+        vx, vy = self.command_ranges
+        lo = torch.tensor([vx[0], vy[0]], **f32)
+        hi = torch.tensor([vx[1], vy[1]], **f32)
         self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
         self.command[ids, 2] = 0.0
         for buf in (self.actions, self.last_actions, self.last_last_actions, self.air_time,
-                    self.prev_base_vel, self.prev_qd):
+                    self.contact_time, self.episode_vx, self.prev_base_vel, self.prev_qd):
             buf[ids] = 0.0
         self.targets[ids] = ctrl
         self.was_contact[ids] = True
@@ -329,11 +356,19 @@ class DbhlEnv(VecEnv):
                                     device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
 
-    def _log_episodes(self, ids: torch.Tensor, unstable: int) -> None:
+    def _log_episodes(self, ids: torch.Tensor, unstable: int,
+                      reasons: dict[str, torch.Tensor]) -> None:
         log = self.extras["log"]
         seconds = self.cfg.terminations.episode_length_s
         for i, name in enumerate(self.reward_names):
             log[f"Episode_Reward/{name}"] = self.episode_sums[ids, i].mean() / seconds
+        # share of the episodes ending now by each reason (a fall may have several)
+        for name, flags in reasons.items():
+            log[f"Episode_Termination/{name}"] = flags[ids].float().mean()
+        steps = self.episode_length_buf[ids].clamp(min=1).to(self.dtype)
+        log["Episode/forward_velocity"] = (self.episode_vx[ids] / steps).mean()
+        log["Episode/command_vx"] = self.command[ids, 0].mean()
+        log["Curriculum/training_level"] = self.curriculum.level
         log["Curriculum/terrain_level"] = self.env_levels.float().mean()
         log["Episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
         log["Sim/unstable_worlds"] = float(unstable)
@@ -426,6 +461,25 @@ class DbhlEnv(VecEnv):
             return None
         return {"period": gait.period, "right_offset": gait.right_offset,
                 "time": "control steps since reset x control_dt"}
+
+    # ------------------------------------------------------------------ training curriculum
+    @property
+    def command_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(vx, vy) ranges new episodes draw from at the current curriculum level."""
+        c, tc, s = self.cfg.commands, self.cfg.training_curriculum, self.curriculum.level
+        return lerp_pair(tc.command_vx_start, c.vx, s), lerp_pair(tc.command_vy_start, c.vy, s)
+
+    def _apply_curriculum(self) -> None:
+        s, tc = self.curriculum.level, self.cfg.training_curriculum
+        self.reward_weights = self.base_reward_weights.clone()
+        self.reward_weights[self._penalty_cols] *= self.curriculum.penalty_factor()
+        self.randomizer.set_strength(s if tc.randomization else 1.0)
+
+    def restore_training_level(self, level: float) -> None:
+        """Set the training curriculum's s (a resumed run's)."""
+        if self.curriculum.cfg.enabled:
+            self.curriculum.level = min(1.0, max(0.0, float(level)))
+            self._apply_curriculum()
 
     def restore_levels(self, levels: torch.Tensor) -> None:
         """Set each world's curriculum level (a resumed run's); worlds move there on their

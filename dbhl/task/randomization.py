@@ -311,6 +311,7 @@ class PushScheduler:
         self.time_left = self._draw(n)  # (N,) s until each world's next push
         self.last_push = torch.zeros(n, 6, device=self.device, dtype=self.dtype)  # dv xyz, dω xyz
         self.count = torch.zeros(n, device=self.device, dtype=torch.long)
+        self.strength = 1.0  # factor on the kick's ranges (the training curriculum's)
 
     def _draw(self, n: int) -> torch.Tensor:
         return sample_push_intervals(n, self.cfg.interval_mean_s, generator=self.generator,
@@ -338,8 +339,8 @@ class PushScheduler:
         n, kw = ids.numel(), {"generator": self.generator, "device": self.device,
                               "dtype": self.dtype}
         dv = torch.zeros(n, 3, device=self.device, dtype=self.dtype)
-        dv[:, :2] = uniform(self.cfg.lin_vel_xy, (n, 2), **kw)
-        dw = uniform(self.cfg.ang_vel, (n, 3), **kw)
+        dv[:, :2] = self.strength * uniform(self.cfg.lin_vel_xy, (n, 2), **kw)
+        dw = self.strength * uniform(self.cfg.ang_vel, (n, 3), **kw)
         qpos, qvel, v = self.backend.qpos, self.backend.qvel, self._vadr
         rows = ids.to(qvel.device)
         quat = qpos[rows, self._qadr + 3 : self._qadr + 7].to(self.device, self.dtype)
@@ -396,7 +397,19 @@ class Randomizer:
         self.delay = torch.zeros(n, 1, device=self.device, dtype=torch.long)  # substeps
         self.rfi_scale = torch.zeros(n, 1, **z)  # zero while the row is off: no injection
         self.pushes = PushScheduler(backend, cfg.push, device=self.device, generator=generator)
+        self.strength = 1.0
         self._refresh_total_mass()
+
+    def set_strength(self, s: float) -> None:
+        """Scale the hard rows (pushes, payload, CoM offset, friction, torque RFI) toward their
+        nominal values: s = 1 is the configured Table II range, s = 0 the nominal model. Applies
+        from the next draw (a world's next reset, the next push)."""
+        check_range("randomization strength", s, 0.0, 1.0)
+        self.strength = self.pushes.strength = float(s)
+
+    def _toward_nominal(self, lo_hi: Range, nominal: float) -> Range:
+        s = self.strength
+        return (nominal + s * (lo_hi[0] - nominal), nominal + s * (lo_hi[1] - nominal))
 
     # ---- indices and nominal values ----
     def _index(self, model: mujoco.MjModel, figs: RobotFigures) -> None:
@@ -493,18 +506,22 @@ class Randomizer:
         if cfg.link_mass.enabled:
             self.mass_scale[ids] = uniform(cfg.link_mass.scale, (k, len(self._bodies)), **kw)
         if cfg.load_mass.enabled:
-            self.load_mass[ids] = uniform(cfg.load_mass.mass_kg, (k, 1), **kw)
+            self.load_mass[ids] = uniform(self._toward_nominal(cfg.load_mass.mass_kg, 0.0),
+                                          (k, 1), **kw)
         if cfg.com_offset.enabled:
             c = cfg.com_offset
-            self.com_offset[ids] = torch.cat([uniform(r, (k, 1), **kw) for r in (c.x, c.y, c.z)],
-                                             dim=1)
+            self.com_offset[ids] = torch.cat([uniform(self._toward_nominal(r, 0.0), (k, 1), **kw)
+                                              for r in (c.x, c.y, c.z)], dim=1)
         if cfg.friction.enabled:
-            self.friction[ids] = uniform(cfg.friction.friction, (k, 1), **kw)
+            nominal = float(self._nom_friction)
+            self.friction[ids] = uniform(self._toward_nominal(cfg.friction.friction, nominal),
+                                         (k, 1), **kw)
         if cfg.action_delay.enabled:
             delay_s = uniform(tuple(v / 1e3 for v in cfg.action_delay.delay_ms), (k, 1), **kw)
             self.delay[ids] = delay_substeps(delay_s, self.dt)
         if cfg.torque_rfi.enabled:
-            self.rfi_scale[ids] = uniform(cfg.torque_rfi.episode_scale, (k, 1), **kw)
+            self.rfi_scale[ids] = self.strength * uniform(cfg.torque_rfi.episode_scale, (k, 1),
+                                                          **kw)
         if cfg.push.enabled:
             self.pushes.reset(ids)
         self._write_model(ids)

@@ -41,6 +41,9 @@ class RewardContext:
     body_vel_yaw: torch.Tensor  # (N, 3) base linear velocity in the yaw frame (vx, vy, vz)
     episode_time: torch.Tensor  # (N,) s since the episode began (gait phase of baselines)
     joint_acc: torch.Tensor  # (N, 27) q̈ over the control step
+    air_time_now: torch.Tensor | None = None  # (N, 2) s since each foot left the ground (0 on it)
+    contact_time: torch.Tensor | None = None  # (N, 2) s since each foot touched down (0 off it)
+    terminated: torch.Tensor | None = None  # (N,) bool, the episode ends here (not a time-out)
 
 
 def _moving(ctx: RewardContext) -> torch.Tensor:
@@ -75,9 +78,17 @@ def zmp(ctx: RewardContext) -> torch.Tensor:
 
 
 def feet_air_time(ctx: RewardContext) -> torch.Tensor:
-    """At each touch-down, air time beyond (or short of) the target; only while moving."""
-    gain = torch.sum((ctx.air_time - ctx.cfg.air_time_target) * ctx.first_contact, dim=1)
-    return gain * _moving(ctx)
+    """Stepping, only while moving. `single_stance` (default): while exactly one foot is down,
+    the shorter of the two feet's current phase times (the stance foot's contact time, the swing
+    foot's air time), clipped at the target, per step — any step pays, a longer one more.
+    `touchdown`: legged_gym's air time beyond (or short of) the target at each touch-down."""
+    if ctx.cfg.air_time_mode == "touchdown":
+        gain = torch.sum((ctx.air_time - ctx.cfg.air_time_target) * ctx.first_contact, dim=1)
+        return gain * _moving(ctx)
+    phase = torch.where(ctx.contact, ctx.contact_time, ctx.air_time_now)
+    single = ctx.contact.sum(dim=1) == 1
+    held = torch.clamp(phase.min(dim=1).values, max=ctx.cfg.air_time_target)
+    return held * single * _moving(ctx)
 
 
 def feet_contact(ctx: RewardContext) -> torch.Tensor:
@@ -169,6 +180,13 @@ def alive(ctx: RewardContext) -> torch.Tensor:
     return torch.ones_like(ctx.state.base_pos[:, 0])
 
 
+def termination(ctx: RewardContext) -> torch.Tensor:
+    """1 on the step an episode ends by a fall (tilt, sitting, off the path, body contact), 0 on
+    a time-out: with a negative weight, the one-off cost of falling that replaces a per-second
+    alive bonus (Isaac Lab's and mjlab's humanoid tasks)."""
+    return ctx.terminated.float()
+
+
 RewardFn = Callable[[RewardContext], torch.Tensor]
 # every term the env can compute, by name; baselines add theirs (dbhl.task.urg)
 REWARD_TERMS: dict[str, RewardFn] = {
@@ -177,8 +195,8 @@ REWARD_TERMS: dict[str, RewardFn] = {
         zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
         base_height, feet_edge_distance,
         angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
-        torque, joint_velocity, joint_position_limit, collision, alive,
+        torque, joint_velocity, joint_position_limit, collision, alive, termination,
     )
 }
-# paper Table III (20 terms) + alive, in the learner's (value heads') order
+# paper Table III (20 terms) + alive and termination, in the learner's (value heads') order
 DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)
