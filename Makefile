@@ -8,12 +8,19 @@ DDS_LIBDIR := /usr/lib/$(shell gcc -print-multiarch 2>/dev/null)
 DDS_HOME := $(VENV)/cyclonedds-home
 DDS_STAMP := $(VENV)/.deploy-installed
 GPU_STAMP := $(VENV)/.gpu-installed
+# torch's wheel index. Empty (the default): torch comes from pip's configured indexes like every
+# other dependency (PyPI's torch for Linux x86_64 is the CUDA build). A URL: torch, at the version
+# pyproject.toml pins, is installed from that index first, e.g. PyTorch's CPU wheels:
+#   make test TORCH_INDEX=https://download.pytorch.org/whl/cpu     (a new .venv: make clean first)
+TORCH_INDEX ?=
+TORCH_VERSION := $(shell sed -n 's/^ *"torch==\([^"]*\)".*/\1/p' pyproject.toml)
 
 .PHONY: demo test lint bench clean deploy-deps gpu-deps
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	$(if $(TORCH_INDEX),$(PY) -m pip install -q --index-url $(TORCH_INDEX) torch==$(TORCH_VERSION))
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 

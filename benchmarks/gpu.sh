@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The GPU checks and benchmark of issue 6 on one NVIDIA GPU (H100: inside 8 minutes, Warp's
-# kernel compilation included). Needs a Python with a CUDA build of torch and the gpu extra:
+# dbhl's CUDA checks and GPU benchmark on one NVIDIA GPU (sized for an H100: inside 8 minutes,
+# Warp's kernel compilation included). Needs a Python with a CUDA build of torch and the gpu extra:
 #   pip install -e '.[gpu]'        (mujoco-warp, warp-lang; PYTHON=... to pick the interpreter)
 # Prints a table last; OUT=dir also gets gpu_bench.json.
 set -euo pipefail

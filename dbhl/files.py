@@ -1,5 +1,6 @@
 """Files written whole or not at all: a temporary file beside the target, flushed to disk and
-renamed over it, so a process killed at any moment leaves the old file or the new one."""
+renamed over it, so a process killed at any moment leaves the old file or the new one. And
+`check_writable_dir`: an output directory checked before the work that fills it."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from dbhl.errors import DbhlError
 
 
 @contextlib.contextmanager
@@ -53,4 +56,27 @@ def save_figure(fig: Any, path: str | os.PathLike, *, dpi: int = 110) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
+    return path
+
+
+def check_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
+    """`path` as a directory this process can write into, checked before any work is done: an
+    existing directory, or one that can be made under its nearest existing parent (nothing is
+    created). Else one DbhlError naming `what` and the reason."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise DbhlError(f"{what} {str(path)!r} is not a directory")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise DbhlError(f"{what} {str(path)!r} cannot be made: {str(existing)!r} is not a "
+                        "directory")
+    try:  # the real test: os.access says yes to root on a read-only file system
+        fd, probe = tempfile.mkstemp(prefix=".dbhl-write-check.", dir=existing)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise DbhlError(f"{what} {str(path)!r} is not writable ({err.strerror or err})") \
+            from None
     return path

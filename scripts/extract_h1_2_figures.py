@@ -1,8 +1,12 @@
-"""Copy the H1-2 figures dbhl needs from the shared figures file into dbhl/robot/data/h1_2.json.
+"""Copy the H1-2 figures dbhl needs from an H1-2 figures file into dbhl/robot/data/h1_2.json.
 
-Run once by a developer (the shared file is not shipped):
-    python scripts/extract_h1_2_figures.py ../shared/robots/h1_2_figures.json
-Numbers are copied, never edited; only the 28 body links of the handless robot are kept.
+    python scripts/extract_h1_2_figures.py PATH/TO/h1_2_figures.json
+
+The figures file does not ship with dbhl (its output does): a JSON compilation of Unitree's
+public sources — unitreerobotics/unitree_ros `h1_2_handless` URDF/MJCF (bodies, joints,
+inertials, mesh extents, collision primitives), unitree_mujoco and unitree_rl_gym's H1-2 configs
+(gains, default angles) — with the keys read below. Numbers are copied, never edited; only the
+28 body links of the handless robot are kept.
 """
 
 from __future__ import annotations
@@ -78,8 +82,8 @@ def main(src: str) -> None:
     }
     totals = d["totals"]
     out = {
-        "source": "extracted by scripts/extract_h1_2_figures.py from the project's "
-        "h1_2_figures.json (numbers from unitreerobotics/unitree_ros h1_2_handless, "
+        "source": "extracted by scripts/extract_h1_2_figures.py from an H1-2 figures file "
+        "(h1_2_figures.json; numbers from unitreerobotics/unitree_ros h1_2_handless, "
         "unitree_rl_gym h1_2 config)",
         "conventions": {k: d["conventions"][k] for k in ("units", "world", "quaternion",
                                                          "urdf_inertia", "joint_axis")},
@@ -101,4 +105,6 @@ def main(src: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "../shared/robots/h1_2_figures.json")
+    if len(sys.argv) != 2:
+        sys.exit("usage: python scripts/extract_h1_2_figures.py PATH/TO/h1_2_figures.json")
+    main(sys.argv[1])

@@ -7,6 +7,21 @@ import torch
 # Tests must not depend on the machine's core count or render windows.
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+# Skip reasons of tests that need offscreen OpenGL and the mp4 writer (tests/test_play.py).
+# Where DBHL_REQUIRE_GL=1 (CI installs EGL and sets it) such a skip is a failure instead.
+GL_SKIP_REASONS = ("offscreen GL unavailable", "mp4 needs the viz extra")
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    report = yield
+    if report.skipped and os.environ.get("DBHL_REQUIRE_GL") == "1":
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else ""
+        if any(r in reason for r in GL_SKIP_REASONS):
+            report.outcome = "failed"
+            report.longrepr = f"DBHL_REQUIRE_GL=1 but the test would skip: {reason}"
+    return report
+
 
 @pytest.fixture(scope="module")
 def model() -> mujoco.MjModel:

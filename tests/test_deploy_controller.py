@@ -13,6 +13,7 @@ from dbhl.cli.demo import SHIPPED
 from dbhl.deploy.controller import Controller, DeployConfig, Phase
 from dbhl.deploy.messages import LowState, MotorState, make_remote
 from dbhl.errors import DbhlError
+from dbhl.robot.figures import load_figures
 from dbhl.runtime.policy import OnnxPolicy
 
 DT = 0.02
@@ -64,12 +65,12 @@ def test_targets_are_clamped_to_the_effort_limit():
     ctl = Controller(policy)
     n = len(policy.motor_names)
     far = policy.default.copy()
-    far[3] = ctl.lo[3]  # the knee at its lower limit: the default pose is far away
+    far[3] = 2.19  # the knee at its upper stop: the default pose is 1.83 rad away
     ctl.cycle(_state(1, far), 0.0)
     ctl.cycle(_state(2, far, ("start",)), DT)
     cmd = ctl.cycle(_state(3, far), DT + 1.9)
     pull = abs(policy.kp[3] * (cmd.motor_cmd[3].q - far[3]))
-    assert pull <= policy.effort_limit[3] + 1e-3
+    assert pull == pytest.approx(policy.effort_limit[3], abs=1e-3)  # the clamp binds
     assert n == 27
 
 
@@ -109,16 +110,141 @@ def test_a_stuck_tick_is_stale():
     assert ctl.phase is Phase.DAMPING and ctl.damping_reason == "watchdog"
 
 
-def test_policy_targets_stay_within_the_range_widened_by_the_effort_reach():
-    """A target past a joint's stop is clipped to range + effort/kp: at the stop the motor pushes
-    with at most its effort limit, never more."""
+MARGIN = 0.03  # rad: how far past a joint's stop a target may lie (docs/deploy.md, Clamps)
+
+
+def _motor_cmds(cmd) -> np.ndarray:
+    return np.array([[m.q, m.dq, m.tau, m.kp, m.kd] for m in cmd.motor_cmd])
+
+
+@pytest.mark.parametrize("side", ["upper", "lower"])
+def test_targets_far_past_each_stop_are_clamped_to_the_range_plus_a_small_margin(side):
+    """Each joint sits at its stop and the policy asks for 5 rad beyond it: the target lies at
+    most MARGIN past the stop (kp * MARGIN into it), not range + effort / kp."""
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy, DeployConfig(command=(0.0, 0.0, 0.0)))
+    figs = load_figures("h1_2")
+    rng = np.array([figs.joint(j).range for j in policy.motor_names])
+    stop = rng[:, 1] if side == "upper" else rng[:, 0]
+    past = 5.0 if side == "upper" else -5.0
+    t = _to_policy_phase(ctl, policy.default)
+    ctl._policy_targets = lambda s: stop + past  # a policy gone wild
+    cmd = ctl.cycle(_state(5, stop), t + DT)
+    assert ctl.phase is Phase.POLICY
+    targets = np.array([m.q for m in cmd.motor_cmd[:ctl.n]])
+    np.testing.assert_allclose(targets, stop + np.sign(past) * MARGIN, atol=1e-6)
+    into_stop = policy.kp * np.abs(targets - stop)
+    assert np.all(into_stop <= policy.kp * MARGIN + 1e-6)
+    assert into_stop[3] <= 300.0 * MARGIN + 1e-6  # the knee: 9 N m, not its 300 N m
+    assert ctl.cfg.range_margin == MARGIN  # the default
+
+
+def test_a_wider_margin_is_an_explicit_setting_bounded_by_the_effort_reach():
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy, DeployConfig(command=(0.0, 0.0, 0.0), range_margin=0.3))
+    t = _to_policy_phase(ctl, policy.default)
+    ctl._policy_targets = lambda s: policy.default + 10.0
+    cmd = ctl.cycle(_state(5, policy.default), t + DT)
+    targets = np.array([m.q for m in cmd.motor_cmd[:ctl.n]])
+    figs = load_figures("h1_2")
+    hi = np.array([figs.joint(j).range[1] for j in policy.motor_names])
+    np.testing.assert_allclose(targets, np.minimum(hi + 0.3, policy.default + ctl.reach),
+                               atol=1e-6)
+    with pytest.raises(DbhlError, match="range_margin"):
+        Controller(policy, DeployConfig(range_margin=-0.1))
+
+
+BAD_READINGS = {
+    "zero quaternion": lambda st, p: setattr(st, "quaternion", (0.0, 0.0, 0.0, 0.0)),
+    "quaternion of norm 2": lambda st, p: setattr(st, "quaternion", (2.0, 0.0, 0.0, 0.0)),
+    "NaN quaternion": lambda st, p: setattr(st, "quaternion", (float("nan"), 0.0, 0.0, 0.0)),
+    "NaN gyro": lambda st, p: setattr(st, "gyroscope", (0.0, float("nan"), 0.0)),
+    "gyro 100 rad/s": lambda st, p: setattr(st, "gyroscope", (0.0, 0.0, 100.0)),
+    "Inf joint velocity": lambda st, p: setattr(st.motor_state[3], "dq", float("inf")),
+    "joint velocity 1000 rad/s": lambda st, p: setattr(st.motor_state[4], "dq", 1000.0),
+    "NaN joint angle": lambda st, p: setattr(st.motor_state[0], "q", float("nan")),
+    "knee 1 rad past its stop": lambda st, p: setattr(st.motor_state[3], "q", 2.19 + 1.0),
+}
+
+
+@pytest.mark.parametrize("bad", list(BAD_READINGS))
+def test_one_bad_reading_sends_damping_with_its_reason_and_never_a_nan(bad):
+    """A CRC-valid LowState with an impossible reading in the policy phase: damping at once,
+    the reason kept, every field of every command finite, and damping stays."""
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy, DeployConfig(command=(0.3, 0.0, 0.0)))
+    t = _to_policy_phase(ctl, policy.default)
+    ctl.cycle(_state(5, policy.default), t + DT)
+    assert ctl.phase is Phase.POLICY
+    st = _state(6, policy.default)
+    BAD_READINGS[bad](st, policy)
+    cmd = ctl.cycle(st, t + 2 * DT)
+    assert ctl.phase is Phase.DAMPING and ctl.damping_reason == "bad_state"
+    assert ctl.fault and "\n" not in ctl.fault
+    for k in range(3):  # good readings again: still damping, still finite
+        values = _motor_cmds(cmd)
+        assert np.isfinite(values).all()
+        assert np.all(values[:ctl.n, 3] == 0.0)  # kp 0: damping
+        cmd = ctl.cycle(_state(7 + k, policy.default), t + (3 + k) * DT)
+    assert ctl.phase is Phase.DAMPING
+
+
+def test_a_bad_reading_before_the_move_is_refused_too():
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy)
+    ctl.cycle(_state(1, policy.default), 0.0)
+    st = _state(2, policy.default, ("start",))
+    st.motor_state[0].q = float("nan")  # the move would start from a NaN pose
+    cmd = ctl.cycle(st, DT)
+    assert ctl.phase is Phase.DAMPING and "left_hip_yaw_joint" in ctl.fault
+    assert np.isfinite(_motor_cmds(cmd)).all()
+
+
+def test_a_non_finite_command_is_never_sent():
+    """The last guard: whatever produced it, a command with a NaN or Inf is replaced by
+    damping before it leaves the controller."""
     policy = OnnxPolicy(SHIPPED)
     ctl = Controller(policy, DeployConfig(command=(0.0, 0.0, 0.0)))
     t = _to_policy_phase(ctl, policy.default)
-    ctl._policy_targets = lambda s: policy.default + 10.0  # a policy gone wild
+    ctl._policy_targets = lambda s: np.full(ctl.n, np.nan)
     cmd = ctl.cycle(_state(5, policy.default), t + DT)
-    targets = np.array([m.q for m in cmd.motor_cmd[:ctl.n]])
-    np.testing.assert_allclose(targets, np.minimum(ctl.hi, policy.default + ctl.reach))
-    hi_range = ctl.hi - ctl.reach
-    at_stop = policy.kp * (targets - np.maximum(hi_range, policy.default))
-    assert np.all(at_stop <= policy.effort_limit + 1e-6)
+    assert np.isfinite(_motor_cmds(cmd)).all()
+    assert ctl.phase is Phase.DAMPING and ctl.damping_reason == "bad_command"
+    assert "not finite" in ctl.fault
+
+
+def test_commands_are_clipped_to_the_contract_ranges_with_one_notice():
+    """vx, vy to the contract's command ranges, w_z to its max yaw rate; the fixed command
+    once at start (a notice), the sticks every cycle."""
+    policy = OnnxPolicy(SHIPPED)
+    cmds = policy.contract["commands"]
+    assert cmds["vx"] == [-0.5, 1.0] and cmds["vy"] == [-0.2, 0.2]
+    ctl = Controller(policy, DeployConfig(command=(3.0, -1.0, 5.0)))
+    assert len(ctl.notices) == 1 and "clipped" in ctl.notices[0]
+    assert "[1, -0.2, 1]" in ctl.notices[0]
+    t = _to_policy_phase(ctl, policy.default)
+    ctl.cycle(_state(5, policy.default), t + DT)
+    np.testing.assert_allclose(ctl.last_velocity_command, [1.0, -0.2, 1.0])
+
+    ctl = Controller(policy, DeployConfig(stick_scale=(2.0, 1.0, 3.0)))
+    assert len(ctl.notices) == 1 and "--stick-scale" in ctl.notices[0]
+    t = _to_policy_phase(ctl, policy.default)
+    for k, (ly, lx, rx, want) in enumerate([(1.0, -1.0, -1.0, [1.0, 0.2, 1.0]),
+                                            (-1.0, 1.0, 1.0, [-0.5, -0.2, -1.0]),
+                                            (0.25, 0.0, 0.0, [0.5, 0.0, 0.0])]):
+        st = _state(5 + k, policy.default)
+        st.wireless_remote = make_remote(ly=ly, lx=lx, rx=rx)
+        ctl.cycle(st, t + (1 + k) * DT)
+        np.testing.assert_allclose(ctl.last_velocity_command, want, atol=1e-6)
+    assert Controller(policy, DeployConfig(command=(0.3, 0.0, 0.0))).notices == []
+
+
+def test_a_non_finite_stick_sends_damping():
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy)  # commands from the sticks
+    t = _to_policy_phase(ctl, policy.default)
+    st = _state(5, policy.default)
+    st.wireless_remote = make_remote(ly=float("nan"))
+    cmd = ctl.cycle(st, t + DT)
+    assert ctl.phase is Phase.DAMPING and "sticks" in ctl.fault
+    assert np.isfinite(_motor_cmds(cmd)).all()

@@ -159,7 +159,8 @@ def _session(tmp_path: Path) -> dict:
                                  stderr=subprocess.STDOUT)
         deploy = subprocess.Popen([sys.executable, "-m", "dbhl", "deploy", "--policy",
                                    str(SHIPPED), "--interface", "lo", "--domain", DOMAIN,
-                                   "--log", str(log_path), "--watchdog", "0.1", "--realtime"],
+                                   "--log", str(log_path), "--watchdog", "0.1", "--realtime",
+                                   "--range-margin", "0.3"],  # the shipped policy's ankles
                                   env=env, stdout=deploy_out, stderr=subprocess.STDOUT)
         try:
             walked = _wait_for(stats_path, lambda s: s["walk_time_s"] >= 10.0 or s["fell"], 90)
@@ -200,7 +201,7 @@ def test_end_to_end_sim_robot_and_deploy_over_loopback(tmp_path):
     fall, not forward progress; it prints the x-displacement.
 
     Timing on a shared VM: the host takes the CPU away now and then (steal: 5-16 % of CPU time
-    during these sessions on the development VM, single cycles 4-18 ms late), which no loop can
+    measured on a shared 2-vCPU VM, single cycles 4-18 ms late), which no loop can
     hide. If every check passes but the period's p99, the session runs again, up to 3 times, and
     the p99 must hold in one of them. If it never does while the host stole >= 2 % of the CPU,
     the test reports an expected failure (xfail) with every session's figures, so CI shows it;

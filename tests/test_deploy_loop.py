@@ -144,3 +144,40 @@ def test_realtime_request_warns_when_denied(monkeypatch, capsys):
     assert "SCHED_FIFO 80 not granted" in capsys.readouterr().err
     with pytest.raises(DbhlError, match="1..99"):
         request_realtime(0, "dbhl deploy")
+
+
+def test_a_clipped_command_is_announced_once_and_a_bad_reading_is_logged(tmp_path, capsys):
+    """--command beyond the contract's ranges: one notice at start. A zero IMU quaternion in
+    the policy phase: damping, the reason printed once and in the cycle log, and no command
+    with a NaN ever sent."""
+    def script(t):
+        return ("start",) if 0.1 < t < 0.3 else ("A",) if 2.6 < t < 2.8 else ()
+
+    clock = FakeClock()
+    policy = OnnxPolicy(SHIPPED)
+    ctl = Controller(policy, DeployConfig(command=(3.0, 0.0, 0.0)))
+    robot = FakeRobot(clock, policy, script=script)
+
+    def receive() -> LowState:
+        st = robot.receive()
+        if clock.now - robot.t0 > 3.5:  # 0.7 s into the policy: the IMU reads zeros
+            st.quaternion = (0.0, 0.0, 0.0, 0.0)
+            st.pack()
+        return st
+
+    log = tmp_path / "run.jsonl"
+    stats = run_loop(ctl, Transport(receive, robot.sent.append, "fake"),
+                     LoopConfig(log_path=str(log), max_s=4.5),
+                     clock=clock.clock, sleep=clock.sleep)
+    err = capsys.readouterr().err
+    assert err.count("clipped") == 1 and "[1, 0, 0]" in err
+    assert err.count("damping: ") == 1 and "quaternion" in err
+    assert stats["damping_reason"] == "bad_state" and "quaternion" in stats["fault"]
+    _, cycles = read_cycle_log(log)
+    phases = list(dict.fromkeys(c["phase"] for c in cycles))
+    assert phases == ["zero_torque", "move", "hold", "policy", "damping"]
+    first = next(c for c in cycles if c["phase"] == "damping")
+    assert first["damping_reason"] == "bad_state" and "quaternion" in first["fault"]
+    assert max(c["velocity_command"][0] for c in cycles if "velocity_command" in c) == 1.0
+    values = np.array([[m.q, m.dq, m.tau, m.kp, m.kd] for c in robot.sent for m in c.motor_cmd])
+    assert np.isfinite(values).all()

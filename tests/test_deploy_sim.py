@@ -120,9 +120,11 @@ def test_remote_script():
 def test_the_controller_stands_the_simulated_robot_in_lockstep():
     """The safety sequence on the simulated robot, commands applied as they are computed: in the
     air through zero torque and the move, then released at A; the shipped policy (which
-    balances but does not walk: docs/results.md) keeps it up for 10 s."""
+    balances but does not walk: docs/results.md) keeps it up for 10 s. Its ankle-pitch
+    targets lie up to ~0.36 rad past the range, so it runs with a 0.3 rad range margin (with
+    the default 0.03 it falls after ~7.5 s, with 0.1 after ~9.4 s)."""
     robot = SimRobot(SimRobotConfig(script="0.5:start 3:A 3:release 3.5:ly=1.0"))
-    ctl = Controller(OnnxPolicy(SHIPPED), DeployConfig())
+    ctl = Controller(OnnxPolicy(SHIPPED), DeployConfig(range_margin=0.3))
     phases, t = [], 0.0
     per_cycle = round(ctl.policy.control_dt / robot.period)
     for k in range(round(13.5 / robot.period)):

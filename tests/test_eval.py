@@ -1,19 +1,28 @@
-"""Sim-to-sim evaluation: the metrics on known cases, a scripted robot, the outputs, bad input."""
+"""Sim-to-sim evaluation: the metrics on known cases, a scripted robot, a scripted fall, the
+robot's latency and start noise at the physics-step level, the outputs, bad input."""
 
 from __future__ import annotations
 
+import copy
 import json
+import shutil
+from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
+import dbhl
 from dbhl.cli.main import main
 from dbhl.errors import DbhlError
 from dbhl.eval.evaluate import evaluate, setting_terrain, write_outputs
-from dbhl.eval.metrics import summarize
-from dbhl.eval.rollout import SimToSim, random_pushes, single_push
-from dbhl.eval.settings import EvalConfig, sim_settings
+from dbhl.eval.metrics import rear_foot_displacement, summarize
+from dbhl.eval.rollout import Push, SimToSim, random_pushes, single_push
+from dbhl.eval.settings import EvalConfig, latency_steps, sim_settings
+from dbhl.robot.build import SOLE_SITES
 from dbhl.runtime.policy import OnnxPolicy
+
+SHIPPED = Path(dbhl.__file__).resolve().parent / "assets" / "policies" / "dbhl-cpu"
 
 
 def test_metrics_on_synthetic_trajectories():
@@ -29,9 +38,10 @@ def test_metrics_on_synthetic_trajectories():
 
 
 @pytest.fixture(scope="module")
-def zero_policy(tmp_path_factory):
-    """An exported policy whose actions are exactly 0 (PD at the default pose): the actor's
-    last layer zeroed before export, so it is a real ONNX + contract through the real path."""
+def exported(tmp_path_factory):
+    """Two exported policies of one tiny untrained actor, real ONNX + contract through the real
+    path: `raw` (small actions that change with the observation) and `policy`, whose actions
+    are exactly 0 (PD at the default pose: the actor's last layer zeroed before export)."""
     import torch
 
     from dbhl.learner.run import TrainingRun, TrainSettings
@@ -42,12 +52,23 @@ def zero_policy(tmp_path_factory):
                                           learner_overrides={"actor.hidden_dims": "16",
                                                              "critic.hidden_dims": "16"}),
                             root / "run")
+    run.export(root / "raw")
     last = run.runner.alg.actor.mlp[-1]
     with torch.no_grad():
         last.weight.zero_()
         last.bias.zero_()
     run.export(root / "policy")
-    return root / "policy"
+    return root
+
+
+@pytest.fixture(scope="module")
+def zero_policy(exported):
+    return exported / "policy"
+
+
+@pytest.fixture(scope="module")
+def raw_policy(exported):
+    return exported / "raw"
 
 
 def test_a_robot_that_stands_still_has_zero_displacement_and_no_success(zero_policy):
@@ -60,10 +81,18 @@ def test_a_robot_that_stands_still_has_zero_displacement_and_no_success(zero_pol
     assert np.abs(out.x_displacement).max() < 0.05  # it starts to tip, slowly
     assert summarize(out.x_displacement)["success_rate"] == 0.0
     # without a walking policy the robot falls within a few seconds: a fall is detected and
-    # its x-displacement frozen at the fall
-    out = runner.run(6.0, speed=0.3)
-    assert out.fell.all() and np.isfinite(out.fall_time).all()
-    assert np.abs(out.x_displacement).max() < 1.5
+    # its x-displacement frozen at the rear foot's x of the step before the fall
+    out = runner.run(6.0, speed=0.3, record=True)
+    assert out.fell.all() and (out.fall_time < 6.0).all()
+    for i in range(4):
+        fall = int(np.flatnonzero(out.fallen[:, i])[0])  # the row of the fall (0 = the start)
+        assert out.fall_time[i] == pytest.approx(fall * policy.control_dt)
+        assert out.tilt[fall, i] > 1.0 or out.height[fall, i] < 0.4  # what detected it
+        assert out.x_displacement[i] == out.rear_x[fall - 1, i] - out.rear_x[0, i]
+        assert abs(out.x_displacement[i]) < abs(out.x_at_fall[i])  # the topple is not counted
+    assert np.abs(out.x_displacement).max() < 0.5  # it never walked
+    later = runner.run(9.0, speed=0.3)  # frozen: more time changes nothing
+    np.testing.assert_array_equal(later.x_displacement, out.x_displacement)
 
 
 def test_a_push_moves_the_robot_sideways(zero_policy):
@@ -81,11 +110,165 @@ def test_a_push_moves_the_robot_sideways(zero_policy):
     assert 1.5 < n.mean() < 7.0 and np.abs(pushes.delta_v).max() <= 0.6
 
 
+def test_x_displacement_is_the_rear_foot_before_the_fall():
+    # 2 episodes of 6 steps, the rear foot 0.1 m further each step; episode 0's fall is
+    # detected at step 5 (its pelvis may have swung anywhere: it is not read), episode 1 never
+    # falls; a non-finite reading keeps the last value
+    x = np.array([[0.0, 0.0], [0.1, 0.1], [0.2, 0.2], [0.3, 0.3], [0.4, 0.4], [0.9, 0.5],
+                  [0.9, np.nan]])
+    fallen = np.zeros((7, 2), dtype=bool)
+    fallen[5:, 0] = True
+    np.testing.assert_allclose(rear_foot_displacement(x, fallen), [0.4, 0.5])
+    np.testing.assert_allclose(rear_foot_displacement(x[:6]), [0.9, 0.5])  # no fall at all
+    # a start offset is subtracted
+    np.testing.assert_allclose(rear_foot_displacement(x + 2.0, fallen), [0.4, 0.5])
+    with pytest.raises(DbhlError, match="one shape"):
+        rear_foot_displacement(x, fallen[:3])
+
+
+def test_a_forward_fall_counts_the_feet_not_the_topple(zero_policy):
+    """A scripted forward fall: the PD holds the default pose (zero actions) and the pelvis is
+    kicked forward at 1 m/s. The pelvis swings ~0.9 m forward by the time the fall is detected
+    (tilt 1 rad); the feet never step, so the x-displacement must stay near 0."""
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    runner = SimToSim(policy, setting_terrain("flat", 1.0, EvalConfig()), 2,
+                      timestep=sim.timestep, substeps=sim.substeps)
+    kick = Push(np.full((1, 2), 0.1), np.tile([1.0, 0.0], (1, 2, 1)))
+    out = runner.run(4.0, 0.0, push=kick, record=True)
+    assert out.fell.all()
+    assert (np.abs(out.x_displacement) < 0.35).all(), out.x_displacement  # not the swing
+    assert (out.x_at_fall > 0.7).all()  # the pelvis x when the fall was detected
+    np.testing.assert_array_equal(  # the rule of dbhl.eval.metrics, on the recorded traces
+        out.x_displacement, rear_foot_displacement(out.rear_x, out.fallen))
+    # the tilt is MuJoCo's: the angle of the pelvis body's z axis from the vertical (xmat)
+    pelvis = runner.model.body("pelvis").id
+    xmat = runner.sim.data_field("xmat").numpy()[:, pelvis].reshape(-1, 3, 3)
+    np.testing.assert_allclose(out.tilt[-1], np.arccos(xmat[:, 2, 2]), atol=1e-9)
+    xpos = runner.sim.data_field("xpos").numpy()[:, pelvis]
+    np.testing.assert_allclose(out.forward[-1], xpos[:, 0], atol=1e-9)
+    # the rear foot is the smaller x of MuJoCo's two sole sites
+    sites = [runner.model.site(f"{side}_sole").id for side in ("left", "right")]
+    site_x = runner.sim.data_field("site_xpos").numpy()[:, sites, 0]
+    np.testing.assert_allclose(out.rear_x[-1], site_x.min(axis=1), atol=1e-9)
+    # a fall the old way (x at the detection) would have counted
+    assert summarize(out.x_displacement)["mxd"] < summarize(out.x_at_fall)["mxd"] - 0.4
+
+
+def _record_physics(runner: SimToSim) -> dict[str, list]:
+    """Step the runner's sim one physics step at a time and record, per physics step, the ctrl
+    it held, the joint state before it and the actuator force MuJoCo applied in it; and per
+    control step the PD targets the policy produced and the sizes of the step calls."""
+    rec: dict[str, list] = {k: [] for k in ("ctrl", "q", "qd", "force", "targets", "calls")}
+    sim, policy = runner.sim, runner.policy
+    step, targets = sim.step, policy.targets
+
+    def one_at_a_time(n=1):
+        rec["calls"].append(n)
+        for _ in range(n):
+            rec["ctrl"].append(sim.ctrl.numpy().copy())
+            rec["q"].append(sim.qpos.numpy()[:, 7:].copy())
+            rec["qd"].append(sim.qvel.numpy()[:, 6:].copy())
+            report = step(1)
+            rec["force"].append(sim.data_field("actuator_force").numpy().copy())
+        return report
+
+    def recorded(actions):
+        out = targets(actions)
+        rec["targets"].append(out.copy())
+        return out
+
+    sim.step, policy.targets = one_at_a_time, recorded
+    return rec
+
+
+@pytest.mark.parametrize("latency_ms, steps", [(0.0, 0), (6.0, 3), (30.0, 15)])
+def test_latency_applies_each_target_that_many_physics_steps_late(raw_policy, latency_ms,
+                                                                  steps):
+    policy = OnnxPolicy(raw_policy)
+    sim = sim_settings("eval", policy.contract)  # dt 0.002 x 10
+    runner = SimToSim(policy, setting_terrain("flat", 1.0, EvalConfig()), 2,
+                      timestep=sim.timestep, substeps=sim.substeps, latency_ms=latency_ms)
+    assert runner.latency_steps == steps and runner.latency_ms == pytest.approx(latency_ms)
+    rec = _record_physics(runner)
+    runner.run(0.2, 0.3)  # 10 control steps, 100 physics steps
+    targets, ctrl = np.array(rec["targets"]), np.array(rec["ctrl"])
+    assert len(targets) == 10 and len(ctrl) == 100
+    assert np.abs(np.diff(targets, axis=0)).max() > 1e-3  # the targets do change
+    # physics step j applies the target computed at control step (j - latency) // 10
+    expect = np.array([targets[(j - steps) // 10] if j >= steps else
+                       np.repeat(policy.default[None], 2, 0) for j in range(100)])
+    np.testing.assert_array_equal(ctrl, expect)
+    split = steps % 10
+    assert rec["calls"] == ([split, 10 - split] if split else [10]) * 10
+    # ... and MuJoCo's actuator force in that step is the PD law on exactly that target
+    lo, hi = runner.model.actuator_forcerange.T
+    q, qd, force = np.array(rec["q"]), np.array(rec["qd"]), np.array(rec["force"])
+
+    def pd(target):
+        return np.clip(policy.kp * (target - q) - policy.kd * qd, lo, hi)
+
+    np.testing.assert_allclose(force, pd(expect), atol=1e-9)
+    if steps:  # the undelayed targets would have been other forces
+        undelayed = np.array([targets[j // 10] for j in range(100)])
+        assert np.abs(force - pd(undelayed)).max() > 0.1
+
+
+def test_latency_is_rounded_to_whole_physics_steps():
+    assert latency_steps(0.0, 0.002) == 0 and latency_steps(100.0, 0.002) == 50
+    assert latency_steps(1.0, 0.002) == 1 and latency_steps(0.9, 0.002) == 0  # halves up
+    assert latency_steps(7.5, 0.005) == 2 and latency_steps(7.4, 0.005) == 1
+    with pytest.raises(DbhlError, match="latency_ms=101"):
+        latency_steps(101.0, 0.002)
+
+
+def test_start_noise_perturbs_the_spawn_joint_angles_within_r(zero_policy):
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    runner = SimToSim(policy, setting_terrain("flat", 1.0, EvalConfig()), 16,
+                      timestep=sim.timestep, substeps=sim.substeps)
+    rec = _record_physics(runner)
+    out = runner.run(0.02, 0.0, start_noise=0.2, rng=np.random.default_rng(3))
+    spawn, default = out.spawn_qpos, runner.qpos0
+    np.testing.assert_array_equal(rec["q"][0], spawn[:, 7:])  # what the sim started from
+    delta = spawn[:, 7:] - default[7:]
+    assert np.abs(delta).max() <= 0.2 and np.abs(delta).max() > 0.15
+    assert (delta != 0).mean() > 0.9  # (0 only where the default sits at a joint limit)
+    m = runner.model
+    lo, hi = m.jnt_range[1:, 0], m.jnt_range[1:, 1]  # joint 0 is the free joint
+    assert ((spawn[:, 7:] >= lo - 1e-12) & (spawn[:, 7:] <= hi + 1e-12)).all()
+    np.testing.assert_array_equal(spawn[:, 3:7], np.tile(default[3:7], (16, 1)))  # upright
+    # the feet's lowest point where the default pose has it: MuJoCo's own collision test of the
+    # foot boxes against the walkway, the deepest contact, is as in the default pose
+    m = copy.copy(m)
+    feet = {m.geom(f"{side}_foot").id for side in SOLE_SITES}
+    m.geom_margin[list(feet)] = 0.01  # report contacts up to 1 cm apart, with their distance
+    data = mujoco.MjData(m)
+
+    def deepest(qpos):
+        data.qpos[:] = qpos
+        mujoco.mj_forward(m, data)
+        contacts = data.contact[:data.ncon]
+        return min((c.dist for c in contacts if {c.geom1, c.geom2} & feet), default=np.inf)
+
+    standing = deepest(default)
+    assert -0.005 < standing < 0.001  # the default pose stands on the walkway
+    for qpos in spawn:
+        assert deepest(qpos) == pytest.approx(standing, abs=1e-6)
+    again = runner.run(0.02, 0.0, start_noise=0.2, rng=np.random.default_rng(3))
+    np.testing.assert_array_equal(again.spawn_qpos, spawn)  # reproducible from the seed
+    calm = runner.run(0.02, 0.0)
+    np.testing.assert_array_equal(calm.spawn_qpos, np.tile(default, (16, 1)))  # default: none
+
+
 def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     cfg = EvalConfig(terrains=("flat", "stairs"), widths=(0.25, 0.35), episodes=3,
-                     duration_s=1.0, sim="train")
+                     duration_s=1.0, sim="train", latency_ms=8.0, start_noise=0.1)
     report = evaluate(zero_policy, cfg, progress=False)
     res = report["results"]
+    # --sim train steps at the policy's dt 0.005: 8 ms is 1.6 steps, applied as 2 (10 ms)
+    assert report["conditions"] == {"latency_ms": 10.0, "latency_steps": 2,
+                                    "latency_ms_requested": 8.0, "start_noise": 0.1}
     assert set(res) == {"flat", "stairs"} and set(res["flat"]) == {"0.25", "0.35"}
     for by_width in res.values():
         for m in by_width.values():
@@ -95,6 +278,9 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     assert json.loads(paths["json"].read_text())["results"] == json.loads(json.dumps(res))
     table = paths["table"].read_text()
     assert "| policy | success |" in table and "stairs 0.35" in table
+    assert "latency 10 ms, start noise ±0.1 rad" in table
+    falls = [f"{res[t][w]['falls']}/3" for t in ("flat", "stairs") for w in ("0.25", "0.35")]
+    assert "| policy | falls | " + " | ".join(falls) + " |" in table
     assert paths["plot"].stat().st_size > 1000
 
 
@@ -103,12 +289,48 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     (["eval", "{policy}", "--widths", "0.05"], "width=0.05 is out of range"),
     (["eval", "{policy}", "--terrains", "ice"], "unknown terrain 'ice'"),
     (["eval", "{policy}", "--track", "moon"], "unknown track 'moon'"),
+    (["eval", "{policy}", "--latency-ms", "150"], "latency_ms=150.0 is out of range"),
+    (["eval", "{policy}", "--latency-ms", "-2"], "latency_ms=-2.0 is out of range"),
+    (["eval", "{policy}", "--start-noise", "0.6"], "start_noise=0.6 is out of range"),
+    (["eval", "{policy}", "--out", "{file}/sub"], "/file' is not a directory"),
+    (["eval", "{policy}", "--push-test", "--latency-ms", "20"], "not to --push-test"),
 ])
-def test_bad_eval_input_is_one_line(argv, message, zero_policy, capsys):
-    argv = [a.replace("{policy}", str(zero_policy)) for a in argv]
+def test_bad_eval_input_is_one_line(argv, message, zero_policy, capsys, tmp_path,
+                                    monkeypatch):
+    (tmp_path / "file").write_text("")  # a file where the output directory should go
+    argv = [a.replace("{policy}", str(zero_policy)).replace("{file}", str(tmp_path / "file"))
+            for a in argv]
+
+    def no_evaluation(*args, **kwargs):
+        raise AssertionError("bad input must be refused before the evaluation runs")
+
+    monkeypatch.setattr("dbhl.eval.evaluate.evaluate", no_evaluation)
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err
+
+
+def test_the_default_out_of_the_shipped_policy_is_outside_the_package(tmp_path, monkeypatch,
+                                                                      zero_policy):
+    monkeypatch.chdir(tmp_path)
+    existed = (SHIPPED / "eval").exists()
+    try:
+        assert main(["eval", str(SHIPPED), "--terrains", "planar", "--widths", "1.0",
+                     "--episodes", "1", "--duration", "0.04", "--json"]) == 0
+        assert (tmp_path / "out" / "eval" / "dbhl-cpu" / "eval.json").is_file()
+        assert (SHIPPED / "eval").exists() == existed  # nothing written into the package
+    finally:
+        if not existed and (SHIPPED / "eval").exists():
+            shutil.rmtree(SHIPPED / "eval")
+    from dbhl.cli.evaluate import default_out
+
+    assert default_out(SHIPPED / "policy.json") == Path("out/eval/dbhl-cpu")
+    assert default_out(zero_policy) == zero_policy / "eval"  # a writable directory: beside it
+    def read_only(path, what="--out"):
+        raise DbhlError(f"{what} {path} is not writable")
+
+    monkeypatch.setattr("dbhl.cli.evaluate.check_writable_dir", read_only)
+    assert default_out(zero_policy) == Path("out/eval") / zero_policy.name
 
 
 def test_a_policy_json_that_does_not_match_its_onnx_is_refused(zero_policy, tmp_path, capsys):

@@ -43,7 +43,23 @@ def test_aggregate_is_the_mean_and_std_over_seeds():
     (["experiment", "ablation", "magic"], "ablation 'magic'"),
     (["experiment", "table1", "--runs", "Nobody=/x", "--quick"], "--runs names ['Nobody']"),
     (["experiment", "table1", "--runs", "broken", "--quick"], "ARM=RUN_DIR"),
+    (["experiment", "table1", "--runs", "DBHL=/nonexistent"], "is not a directory"),
+    (["experiment", "walk", "--arms", "x=rewards.zmp=1"], "allowed: env.<path>=VALUE"),
 ])
 def test_bad_experiment_input_is_one_line(argv, message, capsys, tmp_path):
     assert main([*argv, "--out", str(tmp_path / "x")]) == 2
     assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # refused before anything was written
+
+
+def test_runs_without_an_export_name_the_command_that_makes_one(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model_3.pt").write_bytes(b"x")
+    assert main(["experiment", "table1", "--runs", f"DBHL={run}", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert f"dbhl export {run} --out {run}" in capsys.readouterr().err
+    (run / "model_3.pt").unlink()
+    assert main(["experiment", "table1", "--runs", f"DBHL={run}", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "neither an exported policy" in capsys.readouterr().err

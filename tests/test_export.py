@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+import dbhl
 from dbhl.cli.main import main
 from dbhl.errors import DbhlError
 from dbhl.export import load_contract, load_policy
@@ -103,3 +105,113 @@ def test_the_shipped_policy_loads_and_matches_the_current_task():
     assert contract["source"]["iteration"] == 378 and contract["source"]["env_steps"] > 4e6
     obs = env.get_observations()["policy"].numpy()
     assert np.isfinite(session.run(None, {"obs": obs})[0]).all()
+
+
+def test_the_contract_names_its_source_without_machine_paths(trained):
+    source = load_contract(trained.run_dir)["source"]
+    assert source["run"] == "run" and source["checkpoint"] == "model_2.pt"
+    assert str(trained.run_dir.parent) not in json.dumps(source)
+
+
+def test_nothing_shipped_holds_a_path_of_the_machine_it_was_made_on():
+    assets = Path(dbhl.__file__).parent / "assets"
+    files = [p for p in sorted(assets.rglob("*")) if p.is_file()]
+    assert any(p.name == "policy.onnx" for p in files)
+    found = [str(p.relative_to(assets)) for p in files
+             if any(s in p.read_bytes() for s in (b"/work/", b"/tmp/", b"/root/", b"/home/"))]
+    assert found == []
+
+
+def test_the_shipped_folder_plots_from_its_training_log(tmp_path):
+    from dbhl.cli.demo import SHIPPED
+
+    assert main(["plot", str(SHIPPED), "--out", str(tmp_path / "curves.png")]) == 0
+    assert (tmp_path / "curves.png").stat().st_size > 10_000
+
+
+def test_resuming_the_shipped_folder_says_which_keys_it_filled(tmp_path, capsys):
+    """Its config.json predates keys the task has now: they are filled as the code behaved
+    then (and said), the Warp-only ones silently; the checkpoint loads into the same networks."""
+    from dbhl.cli.demo import SHIPPED
+
+    copy = tmp_path / "dbhl-cpu"
+    shutil.copytree(SHIPPED, copy)
+    run = TrainingRun.resume(copy, num_envs=2, write=False)
+    out = capsys.readouterr().out
+    assert run.completed_iterations == 378
+    assert "env.rewards.air_time_mode='touchdown'" in out
+    assert "env.training_curriculum (today's defaults but enabled=False)" in out
+    assert "njmax" not in out and "nconmax" not in out and "differs" not in out
+    assert run.task_cfg.rewards.weights["alive"] == 4.0  # the run's own reward, not today's
+    assert "termination" not in run.task_cfg.rewards.weights
+    assert not run.task_cfg.training_curriculum.enabled
+
+
+def test_an_unwritable_out_is_one_line_before_the_work(trained, tmp_path, monkeypatch, capsys):
+    import dbhl.learner.curves
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work began before --out was checked")
+
+    monkeypatch.setattr(TrainingRun, "resume", no_work)
+    monkeypatch.setattr(dbhl.learner.curves, "plot_curves", no_work)
+    for argv in (["export", str(trained.run_dir), "--out", str(blocker / "policy")],
+                 ["plot", str(trained.run_dir), "--out", str(blocker / "c.png")],
+                 ["demo", "--no-video", "--out", str(blocker / "demo")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert "a-file" in err and "not a directory" in err and "\n" not in err, err
+    assert blocker.read_text() == ""
+
+
+def test_an_os_error_inside_a_command_is_one_line(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    assert main(["model", "--out", str(blocker / "h1_2.xml")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("dbhl model: error: ") and "a-file" in err
+    assert "\n" not in err and "Traceback" not in err
+
+
+def test_check_writable_dir_checks_without_creating(tmp_path):
+    from dbhl.files import check_writable_dir
+
+    assert check_writable_dir(tmp_path / "a" / "b") == tmp_path / "a" / "b"
+    assert not (tmp_path / "a").exists() and list(tmp_path.iterdir()) == []
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(DbhlError, match="--out .* is not a directory"):
+        check_writable_dir(tmp_path / "f")
+
+
+def test_the_demo_report_names_policies_without_machine_paths(tmp_path, monkeypatch):
+    """The report and eval.json name the shipped policy inside the package, not where this
+    machine keeps it (a short evaluation: 1 s episodes, no benchmark, no scene files)."""
+    import functools
+
+    import dbhl.cli.demo
+    import dbhl.eval.settings
+
+    monkeypatch.setattr(dbhl.eval.settings, "EvalConfig",
+                        functools.partial(dbhl.eval.settings.EvalConfig, duration_s=1.0))
+    monkeypatch.setattr(dbhl.cli.demo, "_bench", lambda out, worlds: [])
+    monkeypatch.setattr(dbhl.cli.demo, "_scene_files", lambda out: None)
+    out = tmp_path / "demo"
+    assert main(["demo", "--episodes", "1", "--no-video", "--out", str(out)]) == 0
+    machine = str(Path(dbhl.__file__).resolve().parents[1])
+    report = (out / "README.md").read_text()
+    assert "`dbhl/assets/policies/dbhl-cpu`" in report and machine not in report
+    for track in ("realworld", "flat_0.35"):
+        text = (out / "eval" / track / "eval.json").read_text()
+        assert json.loads(text)["policy"] == "dbhl/assets/policies/dbhl-cpu"
+        assert machine not in text
+
+
+def test_shown_path_is_relative_to_the_package_or_the_report(tmp_path):
+    from dbhl.cli.demo import SHIPPED, shown_path
+
+    assert shown_path(SHIPPED, tmp_path) == "dbhl/assets/policies/dbhl-cpu"
+    assert shown_path(tmp_path / "train", tmp_path) == "train"
+    assert shown_path("policies/mine", tmp_path) == "policies/mine"

@@ -226,3 +226,14 @@ def test_configs_defaults_and_rsl_rl_dict():
             apply_overrides(cfg, bad)
     with pytest.raises(DbhlError):
         dataclasses.replace(cfg, num_steps_per_env=0)
+
+
+def test_the_progress_text_shows_a_dash_before_the_first_episode_ends(tmp_path):
+    env = ToyVecEnv(num_envs=4, episode_length=10, rewards=(1.0, 0.01), seed=0)
+    runner = VectorOnPolicyRunner(env, _toy_config(steps=4).to_rsl_rl(),
+                                  log_dir=str(tmp_path))  # the logger counts episodes then
+    text = runner.progress_text()
+    assert "reward -" in text and "ep.len -" in text and "nan" not in text
+    runner.learn(3)  # 12 steps: the 10-step episodes have ended
+    text = runner.progress_text()
+    assert "reward -" not in text and "nan" not in text

@@ -142,6 +142,8 @@ BAD = {
     "seconds": (["--seconds", "0", "--video", "x.mp4"], "--seconds=0.0 is out of range"),
     "worlds": (["--worlds", "0", "--video", "x.mp4"], "--worlds 0 is out of range"),
     "width": (["--width", "641", "--video", "x.mp4"], "--width 641 is out of range"),
+    "speed": (["--speed", "9", "--video", "x.mp4"], "--speed 9.0 is out of range"),
+    "nan speed": (["--speed", "nan", "--video", "x.mp4"], "--speed nan is out of range"),
     "suffix": (["--video", "x.avi"], "must end in .mp4"),
     "no display": ([], "pass --video"),
 }
@@ -161,3 +163,56 @@ def test_bad_input_is_one_line_exit_2(case, monkeypatch, capsys, tmp_path):
     assert err.count("\n") == 1 and err.startswith("dbhl play: error: "), err
     assert message in err
     assert not list(tmp_path.iterdir())  # failed before writing anything
+
+
+def _edited_policy(tmp_path: Path, edit) -> Path:
+    """The shipped policy with its contract edited by `edit` (in policy.json and inside the
+    ONNX file alike, so only the contract's content is wrong)."""
+    import json
+
+    import onnx
+
+    from dbhl.cli.demo import SHIPPED
+    from dbhl.runtime.contract import METADATA_KEY, load_contract
+
+    contract = load_contract(SHIPPED)
+    edit(contract)
+    model = onnx.load(str(SHIPPED / "policy.onnx"))
+    del model.metadata_props[:]
+    entry = model.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, json.dumps(contract, sort_keys=True)
+    out = tmp_path / "policy"
+    out.mkdir()
+    onnx.save(model, str(out / "policy.onnx"))
+    (out / "policy.json").write_text(json.dumps(contract))
+    return out
+
+
+def _drop_a_wrist(contract: dict) -> None:
+    contract["joints"] = [j for j in contract["joints"] if j["name"] != "right_wrist_yaw_joint"]
+
+
+def _rescale_joint_vel(contract: dict) -> None:
+    next(t for t in contract["observations"]["policy"] if t["name"] == "joint_vel")["scale"] = 0.1
+
+
+@pytest.mark.parametrize("edit, message", [
+    (_drop_a_wrist, "the robot model has 27 actuators; the policy contract has 26 joints"),
+    (_rescale_joint_vel, "'joint_vel'"),
+], ids=["26 joints", "another observation layout"])
+def test_play_checks_the_policy_contract_as_eval_does(edit, message, tmp_path, capsys,
+                                                     monkeypatch):
+    import dbhl.viz.play as play
+
+    def opened(*_):
+        raise AssertionError("play went on to show the policy: its contract was not checked")
+
+    monkeypatch.setattr(play, "open_sink", opened)
+    policy = _edited_policy(tmp_path, edit)
+    video = tmp_path / "x.mp4"
+    assert main(["play", "--policy", str(policy), "--track", "flat_0.35", "--seconds", "0.1",
+                 "--video", str(video)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("dbhl play: error: "), err
+    assert message in err
+    assert not video.exists()

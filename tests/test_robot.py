@@ -98,7 +98,7 @@ def test_home_keyframe_rests_soles_on_floor(model):
     for site in SOLE_SITES.values():
         assert abs(data.site(site).xpos[2]) < 1e-6  # sole plane on the floor at z = 0
         assert abs(data.site(site).xmat.reshape(3, 3)[2, 2] - 1) < 1e-9  # flat
-    # the feet are 0.163 m either side of the centreline (design.md)
+    # the feet are 0.163 m either side of the centreline: on a 0.25 m path they walk nearly in line
     assert data.site("left_sole").xpos[1] == pytest.approx(0.163, abs=2e-3)
     assert data.site("right_sole").xpos[1] == pytest.approx(-0.163, abs=2e-3)
 
@@ -179,7 +179,8 @@ def test_foot_contact_wrench_matches_mj_contact_force(model):
 
 
 def test_training_gains_cannot_hold_the_stand(model):
-    """design.md fact: the ankle PD alone is too soft; the stand is the policy's job."""
+    """The ankle PD alone is too soft (2 x 40 N*m/rad against m*g*h ~ 610 N*m/rad); the stand is
+    the policy's job."""
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key(HOME_KEY).id)
     for _ in range(int(4.0 / model.opt.timestep)):

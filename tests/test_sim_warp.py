@@ -182,9 +182,9 @@ def test_one_control_step_from_the_same_state_with_every_randomization(delay, de
         env.step((0.3 * torch.randn(n, 21, generator=gen)).to(env.device))
     errors = np.concatenate(errors)  # worst joint, per world and control step
     assert errors.size == n * steps
-    # measured here (seeds 0-2, with or without the delay): median 0.03-0.045 rad/s, 90th
-    # percentile 0.10-0.20, 4-7 % of steps above 0.3 and single steps up to ~4 rad/s, where a
-    # contact exists in one engine and not the other
+    # measured on Warp's CPU device (seeds 0-2, with or without the delay): median 0.03-0.045
+    # rad/s, 90th percentile 0.10-0.20, 4-7 % of steps above 0.3 and single steps up to ~4 rad/s,
+    # where a contact exists in one engine and not the other
     assert np.median(errors) < ONE_STEP_MEDIAN_TOL, np.round(errors, 3)
     assert np.percentile(errors, 90) < ONE_STEP_P90_TOL, np.round(errors, 3)
 
@@ -230,8 +230,8 @@ def test_the_task_with_the_delay_from_the_same_states():
         obs_w, _, done_w, ex_w = warp_env.step(actions)
         assert torch.equal(done_c, done_w)
         worst = (obs_w["policy"] - obs_c["policy"]).abs().amax(dim=1)
-        # measured here: median 0.003-0.005; single worlds up to 0.15 (a contact event, which
-        # the observation's history then carries for a few steps)
+        # measured on Warp's CPU device: median 0.003-0.005; single worlds up to 0.15 (a contact
+        # event, which the observation's history then carries for a few steps)
         assert worst.median() < 1e-2, worst
         critic = (obs_w["critic"][:, :349] - obs_c["critic"][:, :349]).abs().amax(dim=1)
         assert critic.median() < 1e-2, critic
@@ -266,7 +266,7 @@ def test_a_world_out_of_constraint_rows_is_reset_as_unstable(capsys):
 
 
 def test_the_gpu_benchmark_runs_on_warps_cpu_device():
-    """benchmarks/gpu.sh's code, tiny, on Warp's CPU device: what a GPU session runs first."""
+    """benchmarks/gpu.sh's code, tiny, on Warp's CPU device: the smoke run of the GPU benchmark."""
     from dbhl.bench import gpu
 
     rows = [gpu.task_rate(2, "cpu", steps=3, warmup=1)]

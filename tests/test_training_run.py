@@ -69,7 +69,7 @@ def test_a_run_killed_with_sigkill_resumes_from_its_last_checkpoint(tmp_path):
             proc.kill()
     killed_at = int(latest_checkpoint(run_dir).stem.split("_")[1])
     assert 3 <= killed_at < 40
-    assert not list(run_dir.glob(".*.tmp")) or True  # a temp file may be left; never read
+    assert len(list(run_dir.glob(".*.tmp"))) <= 1  # only the write the kill cut short; unread
     state = load_checkpoint(latest_checkpoint(run_dir))  # the newest checkpoint is whole
     assert state["iter"] == killed_at
 
@@ -175,3 +175,176 @@ def test_cuda_device_without_one_is_one_line(tmp_path, capsys):
     assert "device 'cuda'" in err and "has no CUDA device" in err and "--device cpu" in err
     assert "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "r").exists()  # nothing left to block the retry
+
+
+def _checkpoint_iteration(run_dir: Path) -> int:
+    found = latest_checkpoint(run_dir)
+    return -1 if found is None else int(found.stem.split("_")[1])
+
+
+@pytest.mark.parametrize("sig, close_stdout, ignore_sigint", [
+    (signal.SIGINT, False, False),
+    (signal.SIGTERM, False, False),
+    (signal.SIGINT, True, False),  # `dbhl train | tee log` with tee gone by the same Ctrl-C
+    (signal.SIGINT, False, True),  # a background job of a non-interactive shell
+], ids=["sigint", "sigterm", "sigint-closed-stdout", "sigint-inherited-ignored"])
+def test_a_stop_signal_saves_exports_and_exits_with_128_plus_the_signal(
+        tmp_path, sig, close_stdout, ignore_sigint):
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "DBHL_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "dbhl", "train", "--max-iterations", "100000", "--run-dir",
+           str(run_dir), *TINY]
+
+    def ignore() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    with open(tmp_path / "stderr.txt", "w") as err:
+        proc = subprocess.Popen(cmd, env=env, stderr=err, preexec_fn=ignore if ignore_sigint
+                                else None,
+                                stdout=subprocess.PIPE if close_stdout else subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 120
+            while _checkpoint_iteration(run_dir) < 1:
+                assert proc.poll() is None, (tmp_path / "stderr.txt").read_text()[-2000:]
+                assert time.monotonic() < deadline, "the run wrote no checkpoint in 120 s"
+                time.sleep(0.05)
+            assert not (run_dir / "policy.onnx").exists()  # written only at the end
+            if close_stdout:
+                proc.stdout.close()
+            proc.send_signal(sig)
+            rc = proc.wait(timeout=180)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    stderr = (tmp_path / "stderr.txt").read_text()
+    assert rc == 128 + sig, stderr[-2000:]
+    assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr[-2000:]
+    saved = _checkpoint_iteration(run_dir)
+    assert load_checkpoint(latest_checkpoint(run_dir))["iter"] == saved >= 1
+    contract = json.loads((run_dir / "policy.json").read_text())  # the export of that checkpoint
+    assert contract["source"]["iteration"] == saved
+    assert (run_dir / "policy.onnx").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_max_iterations_below_one_is_one_line(value, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # a run that did start would land here
+    argv = ["train", "--max-iterations", value, "--max-minutes", "0.05", "--run-dir",
+            str(tmp_path / "r"), *TINY]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"--max-iterations {value} is out of range" in err and "\n" not in err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("bad, message", [
+    (["--learner.symmetry.augmentation_func", "nope:nothing"], "augmentation_func 'nope:nothing'"),
+    (["--env.rewards.only_positive", "true"], "cannot be vectorized"),  # after the 1st rollout
+], ids=["bad-augmentation-func", "only-positive-with-vector-heads"])
+def test_a_start_that_fails_before_its_first_checkpoint_leaves_nothing_to_block_the_retry(
+        bad, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DBHL_NO_PROGRESS", "1")
+    run_dir = tmp_path / "runs" / "r"
+    argv = ["train", "--max-iterations", "1", "--run-dir", str(run_dir), "--no-export", *TINY]
+    assert main([*argv, *bad]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "runs").exists()  # nothing left behind
+    assert main(argv) == 0  # the corrected retry is a fresh start
+    assert latest_checkpoint(run_dir).name == "model_1.pt"
+
+
+def test_a_failed_resume_leaves_the_recipe_as_it_was(tmp_path, monkeypatch, capsys):
+    run = TrainingRun.start(_tiny_settings(max_iterations=2), tmp_path / "r")
+    run.train(progress=False, export=False)
+    recipe = (tmp_path / "r" / "run.json").read_bytes()
+    config = (tmp_path / "r" / "config.json").read_bytes()
+    checkpoint = latest_checkpoint(tmp_path / "r")
+    whole = checkpoint.read_bytes()
+    checkpoint.write_bytes(whole[: len(whole) // 2])  # the load fails
+    assert main(["train", "--resume", str(tmp_path / "r"), "--max-iterations", "9"]) == 2
+    assert "corrupt or truncated" in capsys.readouterr().err
+    assert (tmp_path / "r" / "run.json").read_bytes() == recipe
+
+    checkpoint.write_bytes(whole)  # the load works; training fails before its first checkpoint
+    again = TrainingRun.resume(tmp_path / "r", max_iterations=9)
+    assert json.loads((tmp_path / "r" / "run.json").read_text())["settings"][
+        "max_iterations"] == 9
+
+    def fail(*args, **kwargs):
+        raise DbhlError("the first iteration failed")
+
+    monkeypatch.setattr(again.runner, "_iteration", fail)
+    with pytest.raises(DbhlError, match="first iteration failed"):
+        again.train(progress=False, export=False)
+    assert (tmp_path / "r" / "run.json").read_bytes() == recipe
+    assert (tmp_path / "r" / "config.json").read_bytes() == config
+    assert latest_checkpoint(tmp_path / "r") == checkpoint
+
+
+@pytest.mark.parametrize("flag", [["--seed", "3"], ["--backend", "cpu"]])
+def test_seed_or_backend_with_resume_is_refused(flag, tmp_path, capsys):
+    run = TrainingRun.start(_tiny_settings(max_iterations=1), tmp_path / "r")
+    run.train(progress=False, export=False)
+    recipe = (tmp_path / "r" / "run.json").read_bytes()
+    assert main(["train", "--resume", str(tmp_path / "r"), "--max-iterations", "2", *flag]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"drop {flag[0]}" in err and "\n" not in err
+    assert (tmp_path / "r" / "run.json").read_bytes() == recipe
+    assert latest_checkpoint(tmp_path / "r").name == "model_1.pt"
+
+
+def _as_if_trained_on_cuda(run_dir: Path) -> None:
+    """The files of a run whose learner came from the GPU preset: run.json says cuda and has no
+    width overrides, config.json holds the widths the networks were built with."""
+    path = run_dir / "run.json"
+    recipe = json.loads(path.read_text())
+    recipe["settings"]["device"] = "cuda"
+    for key in ("actor.hidden_dims", "critic.hidden_dims"):
+        recipe["settings"]["learner_overrides"].pop(key)
+    path.write_text(json.dumps(recipe))
+
+
+def test_export_and_resume_rebuild_the_networks_from_the_runs_own_config(tmp_path, capsys):
+    run_dir = tmp_path / "r"
+    assert main(["train", "--max-iterations", "1", "--run-dir", str(run_dir), "--no-export",
+                 *TINY]) == 0
+    _as_if_trained_on_cuda(run_dir)
+    assert main(["export", str(run_dir), "--out", str(tmp_path / "policy")]) == 0
+    from dbhl.export import load_policy
+
+    session, contract = load_policy(tmp_path / "policy")
+    assert contract["onnx"]["input_size"] == 279
+    assert main(["train", "--resume", str(run_dir), "--device", "cpu", "--max-iterations",
+                 "2", "--no-export"]) == 0
+    state = load_checkpoint(latest_checkpoint(run_dir))
+    assert state["iter"] == 2
+    widths = [tuple(v.shape) for k, v in state["actor_state_dict"].items()
+              if k.endswith("weight") and v.dim() == 2]
+    assert widths[:2] == [(32, 279), (32, 32)]  # the run's 32-32, not a preset's
+    capsys.readouterr()
+
+
+def test_a_checkpoint_of_other_networks_is_one_line_naming_the_shapes(tmp_path, capsys):
+    small = TrainingRun.start(_tiny_settings(max_iterations=2), tmp_path / "small")
+    small.train(progress=False, export=False)
+    wide = _tiny_settings(max_iterations=2)
+    wide = TrainSettings(**{**wide.__dict__, "learner_overrides": {
+        **wide.learner_overrides, "actor.hidden_dims": "48,32"}})
+    other = TrainingRun.start(wide, tmp_path / "wide")
+    other.train(progress=False, export=False)
+    (tmp_path / "wide" / "model_2.pt").write_bytes((tmp_path / "small" / "model_2.pt")
+                                                   .read_bytes())
+    assert main(["train", "--resume", str(tmp_path / "wide"), "--max-iterations", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "does not fit this run's networks" in err and "\n" not in err
+    assert "(32, 279) in the checkpoint, (48, 279) here" in err
+
+
+def test_version_comes_from_the_package_metadata(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"dbhl {version('dbhl')}"

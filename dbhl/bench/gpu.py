@@ -4,8 +4,8 @@
     PPO: iteration time and end-to-end env steps/s at 4096 worlds (GPU learner defaults)
     peak GPU memory of each
 
-Prints one markdown table last. The anchor (issue 6): ~82k env steps/s end to end for a G1
-velocity task (Isaac Lab on an RTX 4090, mjlab on an RTX 5090).
+Prints one markdown table last. The anchor: ~82k env steps/s end to end for a G1 velocity task,
+as reported for Isaac Lab (G1 rough, RTX 4090) and mjlab (4096 envs, RTX 5090).
 """
 
 from __future__ import annotations

@@ -13,9 +13,10 @@ import time
 from pathlib import Path
 
 from dbhl.errors import DbhlError
-from dbhl.files import save_figure
+from dbhl.files import check_writable_dir, save_figure
 
-SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "dbhl-cpu"
+PACKAGE = Path(__file__).resolve().parents[1]
+SHIPPED = PACKAGE / "assets" / "policies" / "dbhl-cpu"
 DEMO_TRACKS = ("realworld", "flat_0.35")
 
 
@@ -44,13 +45,14 @@ def demo(args: argparse.Namespace) -> int:
     from dbhl.runtime.contract import load_policy
 
     began = time.perf_counter()
-    out = Path(args.out)
+    out = check_writable_dir(args.out)
     out.mkdir(parents=True, exist_ok=True)
     _scene_files(out)
     policy, origin = _choose_policy(args, out)
     load_policy(policy)
     contract = json.loads((Path(policy) / "policy.json").read_text())
-    lines = ["# dbhl demo", "", f"Policy: `{policy}` ({origin}).", ""]
+    shown = shown_path(policy, out)
+    lines = ["# dbhl demo", "", f"Policy: `{shown}` ({origin}).", ""]
     src = contract.get("source", {})
     if src:
         lines += [f"Trained: task `{contract.get('task')}`, {src.get('iteration', '?')} PPO "
@@ -62,8 +64,8 @@ def demo(args: argparse.Namespace) -> int:
     cfg = EvalConfig(episodes=args.episodes)
     reports = {}
     for track in DEMO_TRACKS:
-        print(f"evaluating {policy} on {track} ({args.episodes} episodes) ...", flush=True)
-        report = evaluate(policy, cfg, track=track)
+        print(f"evaluating {shown} on {track} ({args.episodes} episodes) ...", flush=True)
+        report = {**evaluate(policy, cfg, track=track), "policy": shown}
         write_outputs(report, out / "eval" / track)
         (m,) = report["results"][track].values()
         reports[track] = report
@@ -86,6 +88,17 @@ def demo(args: argparse.Namespace) -> int:
     print("\n".join(lines[:20]))
     print(f"\ndemo report: {out / 'README.md'}")
     return 0
+
+
+def shown_path(policy: str | Path, out: Path) -> str:
+    """A policy's path as the report and eval.json name it, never this machine's layout: the
+    shipped one inside the package (dbhl/assets/...), one this demo trained relative to the
+    report, any other as it was given."""
+    path = Path(policy).resolve()
+    for base in (out.resolve(), PACKAGE.parent):
+        if path.is_relative_to(base):
+            return str(path.relative_to(base))
+    return str(policy)
 
 
 def _scene_files(out: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from dbhl.errors import DbhlError
 
@@ -27,7 +28,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="fixed velocity command (default: the remote's sticks, [ly, -lx, -rx] "
                    "times --stick-scale)")
     d.add_argument("--stick-scale", type=float, nargs=3, default=(0.5, 0.2, 0.5),
-                   metavar=("VX", "VY", "WZ"), help="command at full stick (default 0.5 0.2 0.5)")
+                   metavar=("VX", "VY", "WZ"), help="command at full stick (default 0.5 0.2 0.5)"
+                   "; commands are clipped to the contract's ranges (said once at start)")
+    d.add_argument("--range-margin", type=float, default=0.03, metavar="RAD",
+                   help="how far past each joint's range a target may lie (default 0.03 rad; "
+                   "at most 0.5). The shipped policy needs 0.3 (its ankle targets)")
+    d.add_argument("--unverified-contract", action="store_true",
+                   help="run an ONNX file that carries no copy of its contract: policy.json is "
+                   "then NOT checked against it")
+    d.add_argument("--imu-at-pelvis", action="store_true",
+                   help="a contract without an 'imu' entry: read the IMU as the pelvis's "
+                   "(wrong on an H1-2, whose IMU is on the torso)")
     d.add_argument("--watchdog", type=float, default=0.1, help="seconds without a fresh "
                    "LowState before damping (default 0.1)")
     d.add_argument("--wait", type=float, default=10.0, help="seconds to wait for the first "
@@ -82,10 +93,15 @@ def deploy(args: argparse.Namespace) -> int:
             raise DbhlError(f"--{name} {getattr(args, name)} is out of range; allowed: > 0")
     if not 0 <= args.poll_ms < 20:
         raise DbhlError(f"--poll-ms {args.poll_ms} is out of range; allowed: 0 <= ms < 20")
-    policy = OnnxPolicy(args.policy)
+    policy = OnnxPolicy(args.policy, unverified=args.unverified_contract,
+                        imu_at_pelvis=args.imu_at_pelvis)
+    if args.imu_at_pelvis:
+        print("dbhl deploy: WARNING: --imu-at-pelvis: the IMU is read as the pelvis's, without "
+              "the waist joint", file=sys.stderr)
     fixed = tuple(args.velocity_command) if args.velocity_command else None
     controller = Controller(policy, DeployConfig(watchdog_s=args.watchdog, command=fixed,
-                                                 stick_scale=tuple(args.stick_scale)))
+                                                 stick_scale=tuple(args.stick_scale),
+                                                 range_margin=args.range_margin))
     if args.realtime is not None:
         from dbhl.deploy.realtime import request_realtime
 

@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from dbhl.errors import DbhlError
+from dbhl.files import check_writable_dir
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]  # the installed dbhl package
+FALLBACK_OUT = Path("out") / "eval"  # relative to the working directory
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +23,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "0.25/0.30/0.35 m; 100 episodes of 25 s at 0.3 m/s (dt 0.002 x 10). Writes eval.json, "
         "table1.md and width.png into --out.")
     e.add_argument("policy", help="a policy directory (policy.onnx + policy.json) or either file")
-    e.add_argument("--out", default=None, help="output directory (default: <policy>/eval)")
+    e.add_argument("--out", default=None,
+                   help="output directory (default: <policy>/eval; ./out/eval/<policy name> "
+                   "when the policy is inside the installed package or its directory is not "
+                   "writable)")
     e.add_argument("--episodes", type=int, default=100)
     e.add_argument("--duration", type=float, default=None, help="s (default 25; --sim train 20)")
     e.add_argument("--speed", type=float, default=None,
@@ -33,6 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="one named track instead (e.g. realworld; dbhl terrain --list)")
     e.add_argument("--sim", default="eval", choices=("eval", "train"),
                    help="eval: dt 0.002 x 10 (Unitree's sim-to-sim); train: the policy's own")
+    e.add_argument("--latency-ms", type=float, default=0.0, metavar="L",
+                   help="observation-to-action latency: each PD target is applied L ms after "
+                   "the observation it comes from, rounded to whole physics steps (0 to 100; "
+                   "default 0)")
+    e.add_argument("--start-noise", type=float, default=0.0, metavar="R",
+                   help="uniform noise of +-R rad on every joint angle at spawn (0 to 0.5; "
+                   "default 0)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print the results as JSON")
     e.add_argument("--push-test", action="store_true",
@@ -52,12 +67,15 @@ def evaluate(args: argparse.Namespace) -> int:
     from dbhl.terrain.tracks import track_names
 
     load_policy(args.policy)  # a missing or mismatched policy fails here, in one line
-    policy_dir = Path(args.policy) if Path(args.policy).is_dir() else Path(args.policy).parent
-    out = Path(args.out) if args.out else policy_dir / "eval"
+    out = Path(args.out) if args.out else default_out(args.policy)
     if args.push_test:
+        if args.latency_ms or args.start_noise:
+            raise DbhlError("--latency-ms and --start-noise apply to the settings' evaluation, "
+                            "not to --push-test")
         for other in args.compare:
             load_policy(other)
         width = args.widths[0] if args.widths else 0.30
+        check_writable_dir(out)
         traces = push_test([args.policy, *args.compare], out, width=width,
                            snapshots=not args.no_snapshots, sim_name=args.sim)
         for name, tr in traces.items():
@@ -76,8 +94,10 @@ def evaluate(args: argparse.Namespace) -> int:
     kw = {k: v for k, v in (("terrains", tuple(args.terrains or ())),
                             ("widths", tuple(args.widths or ()))) if v}
     cfg = EvalConfig(episodes=args.episodes, sim=args.sim, duration_s=args.duration,
-                     speed=args.speed, seed=args.seed,
+                     speed=args.speed, seed=args.seed, latency_ms=args.latency_ms,
+                     start_noise=args.start_noise,
                      push=PushConfig(max_velocity=args.push), **kw)
+    check_writable_dir(out)  # before the evaluation, not after it
     report = run(args.policy, cfg, track=args.track, progress=not args.json)
     paths = write_outputs(report, out)
     if args.json:
@@ -87,3 +107,23 @@ def evaluate(args: argparse.Namespace) -> int:
         print(f"wrote {paths['json']}, {paths['table']}, {paths['plot']} "
               f"({report['seconds']:.0f} s)")
     return 0
+
+
+def default_out(policy: str | os.PathLike) -> Path:
+    """<policy dir>/eval, or ./out/eval/<policy dir name> where the policy lies inside the
+    installed dbhl package (the shipped policy) or its directory cannot be written."""
+    path = Path(policy)
+    policy_dir = path if path.is_dir() else path.parent
+    inside = policy_dir.resolve().is_relative_to(PACKAGE_DIR)
+    target = policy_dir / "eval"
+    if inside or not _writable(target if target.is_dir() else policy_dir):
+        return FALLBACK_OUT / (policy_dir.resolve().name or "policy")
+    return target
+
+
+def _writable(directory: Path) -> bool:
+    try:
+        check_writable_dir(directory)
+    except DbhlError:
+        return False
+    return True

@@ -1,4 +1,4 @@
-"""`dbhl experiment table1 | ablation zmp|vectorization|action-noise`."""
+"""`dbhl experiment table1 | ablation zmp|vectorization|action-noise | walk`."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "into --out; running the same command again skips finished stages and resumes "
         "interrupted training runs from their checkpoints. On a 2-core CPU the full version "
         "takes days; --quick runs a tiny one in a minute.")
-    x.add_argument("which", choices=("table1", "ablation"))
+    x.add_argument("which", choices=("table1", "ablation", "walk"),
+                   help="walk: the time-to-walk protocol (env steps until an arm walks)")
     x.add_argument("kind", nargs="?", default=None,
                    help="for ablation: zmp, vectorization or action-noise")
     x.add_argument("--seeds", type=int, default=3)
@@ -29,11 +30,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     x.add_argument("--max-minutes", type=float, default=None, help="per training run")
     x.add_argument("--episodes", type=int, default=None, help="evaluation episodes per setting")
     x.add_argument("--quick", action="store_true", help="a tiny version (tests, dry runs)")
+    w = x.add_argument_group("walk")
+    w.add_argument("--arms", nargs="+", default=["defaults"], metavar="NAME=OVERRIDES",
+                   help="arms to train from scratch: NAME or NAME='env.rewards.weights.zmp=0.5 "
+                   "learner.algorithm.entropy_coef=0.005' (default: the task's defaults)")
+    w.add_argument("--env-steps", type=float, default=20e6, help="budget per arm and seed")
+    w.add_argument("--eval-every", type=float, default=2e6, help="env steps between evaluations")
     x.set_defaults(func=experiment)
+
+    li = sub.add_parser(
+        "lineage", help="a training lineage's record: its segments and their evaluation",
+        description="Copy RUN's segments (segments.json: one per start or resume) into the "
+        "lineage record and evaluate the run's exported policy with the fixed suite (walk, "
+        "walk at 0.3 m/s, walk with 10 ms latency and start noise, stand; once it walks: flat "
+        "0.35 and 0.30 m with pushes and the real-world track; --full adds Table I). "
+        "Results go to the newest segment.")
+    li.add_argument("run", help="the lineage's run directory")
+    li.add_argument("--record", default=None, help="default: RUN/LINEAGE.json")
+    li.add_argument("--episodes", type=int, default=None,
+                    help="episodes per setting (default: 20 walk, 10 stand, 100 narrow)")
+    li.add_argument("--full", action="store_true", help="also the nine Table I settings")
+    li.add_argument("--no-eval", action="store_true", help="only copy the segments")
+    li.add_argument("--notes", default=None, help="a note stored with the newest segment")
+    li.set_defaults(func=lineage)
 
 
 def experiment(args: argparse.Namespace) -> int:
     from dbhl.experiments import ABLATIONS, ExperimentConfig, quick_config, run_experiment
+
+    if args.which == "walk":
+        return walk(args)
 
     if args.which == "ablation":
         if args.kind not in ABLATIONS:
@@ -61,4 +87,40 @@ def experiment(args: argparse.Namespace) -> int:
     result = run_experiment(cfg)
     print((out / "table.md").read_text())
     print(f"{name}: {result['seconds']:.0f} s; outputs in {out}")
+    return 0
+
+
+def walk(args: argparse.Namespace) -> int:
+    from dbhl.experiments.runner import QUICK_LEARNER
+    from dbhl.experiments.walk import WalkConfig, parse_arm, run_walk
+
+    if args.kind is not None or args.runs:
+        raise DbhlError("walk trains its arms from scratch: it takes no kind and no --runs")
+    out = Path(args.out or "experiments/walk")
+    arms = tuple(parse_arm(a) for a in args.arms)
+    if args.quick:
+        cfg = WalkConfig(out=out, arms=arms, seeds=1, env_steps=2 * 4 * 4, eval_every=4 * 4,
+                         num_envs=4, episodes=1, duration_s=1.0,
+                         base_learner_overrides=dict(QUICK_LEARNER))
+    else:
+        cfg = WalkConfig(out=out, arms=arms, seeds=args.seeds, env_steps=args.env_steps,
+                         eval_every=args.eval_every, num_envs=args.num_envs,
+                         max_minutes=args.max_minutes, episodes=args.episodes or 10)
+    run_walk(cfg)
+    print((out / "walk.md").read_text())
+    print(f"outputs in {out}: walk.json, walk.md, walk.png")
+    return 0
+
+
+def lineage(args: argparse.Namespace) -> int:
+    from dbhl.experiments.lineage import update_lineage
+
+    if args.episodes is not None and args.episodes < 1:
+        raise DbhlError(f"--episodes {args.episodes}; allowed: >= 1")
+    record = update_lineage(args.run, args.record, evaluate=not args.no_eval,
+                            episodes=args.episodes, full=args.full, notes=args.notes)
+    last = record["segments"][-1]
+    print(f"{len(record['segments'])} segments, {record['env_steps']:,} env steps; newest: "
+          f"iterations {last['start_iteration']}-{last['end_iteration']}, milestones "
+          f"{last.get('milestones', {})}")
     return 0

@@ -11,6 +11,7 @@ from dbhl.errors import DbhlError
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dbhl", description=__doc__)
+    p.add_argument("--version", action="version", version=f"dbhl {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     m = sub.add_parser("model", help="write the robot on a flat floor as a self-contained MJCF")
@@ -85,6 +86,20 @@ def main(argv: list[str] | None = None) -> int:
     except DbhlError as err:
         print(f"dbhl {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:  # the system refused (a file, a directory, a device): one line
+        where = f": {err.filename!r}" if getattr(err, "filename", None) else ""
+        print(f"dbhl {args.command}: error: {err.strerror or err}{where}", file=sys.stderr)
+        return 1
+
+
+def _version() -> str:
+    """The installed package's version (its metadata), else "unknown" (a source tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("dbhl")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 from dbhl.errors import DbhlError
@@ -25,12 +26,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="total PPO iterations of the run (default 1500)")
     t.add_argument("--max-minutes", type=float, default=None,
                    help="stop after this much wall time (a checkpoint is written)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=None, help="default 0")
     t.add_argument("--run-dir", default=None, help="default: runs/<task>/<date_time>")
     t.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
                    help="continue a run from its newest checkpoint (or the one given)")
     t.add_argument("--device", default=None, help="cpu (default) or cuda[:i]")
-    t.add_argument("--backend", default="cpu", help="simulator: cpu (mujoco.batch) or warp")
+    t.add_argument("--backend", default=None,
+                   help="simulator: cpu (mujoco.batch, default) or warp")
     t.add_argument("--value-heads", default=None, choices=("vector", "single"),
                    help="single: the ablation with one value head on the summed reward")
     t.add_argument("--no-export", action="store_true", help="skip policy.onnx at the end")
@@ -71,43 +73,58 @@ def parse_config_overrides(tokens: list[str]) -> dict[str, dict[str, str]]:
 
 
 def train(args: argparse.Namespace) -> int:
+    """Train or resume; the exit status is 0, or 128 + the signal (130 for Ctrl-C, 143 for
+    SIGTERM) when one stopped the run, after its checkpoint and export were written."""
     from dbhl.learner.run import TrainingRun, TrainSettings
+    from dbhl.learner.runner import say
 
     overrides = parse_config_overrides(getattr(args, "overrides", []))
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise DbhlError(f"--max-iterations {args.max_iterations} is out of range; allowed: an "
+                        "integer >= 1 (the run's total)")
     if args.resume:
         given = [flag for flag, v in (("--num-envs", args.num_envs), ("--run-dir", args.run_dir),
-                                      ("--value-heads", args.value_heads)) if v is not None]
+                                      ("--value-heads", args.value_heads), ("--seed", args.seed),
+                                      ("--backend", args.backend)) if v is not None]
         given += [f"--{p}.*" for p in OVERRIDE_PREFIXES if overrides[p]]
         if given:
             raise DbhlError(f"--resume continues a run with its own config; drop {', '.join(given)}"
                             " (only --max-iterations, --max-minutes, --device may change)")
         run = TrainingRun.resume(args.resume, task=args.task, max_iterations=args.max_iterations,
                                  max_minutes=args.max_minutes, device=args.device)
-        print(f"resuming {run.run_dir} at iteration {run.completed_iterations}")
+        say(f"resuming {run.run_dir} at iteration {run.completed_iterations}")
     else:
         settings = TrainSettings(
-            task=args.task or "dbhl", num_envs=args.num_envs, seed=args.seed,
-            max_iterations=args.max_iterations or TrainSettings.max_iterations,
-            max_minutes=args.max_minutes, device=args.device or "cpu", backend=args.backend,
-            value_heads=args.value_heads, env_overrides=overrides["env"],
-            learner_overrides=overrides["learner"])
+            task=args.task or "dbhl", num_envs=args.num_envs,
+            seed=args.seed if args.seed is not None else TrainSettings.seed,
+            max_iterations=args.max_iterations if args.max_iterations is not None
+            else TrainSettings.max_iterations,
+            max_minutes=args.max_minutes, device=args.device or "cpu",
+            backend=args.backend or TrainSettings.backend, value_heads=args.value_heads,
+            env_overrides=overrides["env"], learner_overrides=overrides["learner"])
         run = TrainingRun.start(settings, args.run_dir)
-        print(f"training {settings.task} with {run.env.num_envs} worlds into {run.run_dir}")
+        say(f"training {settings.task} with {run.env.num_envs} worlds into {run.run_dir}")
     done = run.train(progress=True, export=not args.no_export)
-    print(f"{done}/{run.settings.max_iterations} iterations; checkpoint "
-          f"{run.runner.last_checkpoint}; TensorBoard: tensorboard --logdir {run.run_dir}")
+    stopped = run.interrupted_by
+    say(f"{done}/{run.settings.max_iterations} iterations"
+        f"{f' (stopped by {signal.Signals(stopped).name})' if stopped else ''}; checkpoint "
+        f"{run.runner.last_checkpoint}; TensorBoard: tensorboard --logdir {run.run_dir}")
     if not args.no_export:
-        print(f"policy: {run.run_dir / 'policy.onnx'} + policy.json")
-    return 0
+        say(f"policy: {run.run_dir / 'policy.onnx'} + policy.json")
+    return 128 + int(stopped) if stopped else 0
 
 
 def export(args: argparse.Namespace) -> int:
+    """The policy of a run or checkpoint, built on this machine's CPU from the run's own
+    config.json (whatever device or backend trained it)."""
+    from dbhl.files import check_writable_dir
     from dbhl.learner.checkpoint import resolve_checkpoint
     from dbhl.learner.run import TrainingRun
 
     run_dir, checkpoint = resolve_checkpoint(args.run)
-    run = TrainingRun.resume(checkpoint, device="cpu", num_envs=1, write=False)
-    onnx_path, json_path = run.export(Path(args.out))
+    out = check_writable_dir(args.out)
+    run = TrainingRun.resume(checkpoint, device="cpu", backend="cpu", num_envs=1, write=False)
+    onnx_path, json_path = run.export(out)
     print(f"wrote {onnx_path} and {json_path} (iteration {run.completed_iterations} of "
           f"{run_dir})")
     return 0
@@ -115,15 +132,20 @@ def export(args: argparse.Namespace) -> int:
 
 def plot(args: argparse.Namespace) -> int:
     from dbhl.deploy.cycle_log import is_cycle_log, plot_cycle_log
+    from dbhl.files import check_writable_dir
     from dbhl.learner.curves import plot_curves
 
     if is_cycle_log(args.run):
-        path = plot_cycle_log(args.run, args.out or Path(args.run).with_suffix(".png"))
+        out = Path(args.out or Path(args.run).with_suffix(".png"))
+        check_writable_dir(out.parent, "the directory of --out")
+        path = plot_cycle_log(args.run, out)
         print(f"wrote {path}")
         return 0
     if not Path(args.run, "config.json").is_file():
         raise DbhlError(f"{args.run!r} is not a dbhl run directory (no config.json) nor a "
                        "deployment log")
-    path = plot_curves(args.run, args.out or Path(args.run) / "curves.png")
+    out = Path(args.out or Path(args.run) / "curves.png")
+    check_writable_dir(out.parent, "the directory of --out")
+    path = plot_curves(args.run, out)
     print(f"wrote {path}")
     return 0

@@ -12,20 +12,29 @@ Phases (Unitree's deploy_real sequence, plus a watchdog and limit clamps):
     DAMPING      kp = 0, kd = damping_kd: after select, a stale LowState (watchdog), a stop
 
 Every command: mode_machine copied from the last LowState, motor mode 1 on the robot's motors,
-targets clamped to where |kp (q_target − q)| stays within the effort limit and to the joint
-range widened by that same reach (effort / kp: at its stop a motor pushes at most its effort
-limit into it), wrists (and joints a legs-only policy does not drive) at their default angle.
+targets clamped to where |kp (q_target - q)| stays within the effort limit and to the joint
+range widened by `range_margin` (RANGE_MARGIN = 0.03 rad by default: at its stop a motor pushes
+at most kp * margin into it), wrists (and joints a legs-only policy does not drive) at their
+default angle, velocity commands clipped to the contract's ranges.
 
-Why not the bare range: the shipped policy presses its ankles against their pitch limits
-(targets past the range in ~40 % of its cycles), as training let it (the simulator limits the
-force, not the target). Clipping targets at the range removes that torque, which the policy
-never saw: on the simulated robot it then falls within 7 s, and stands with the widened range
-(tests/test_deploy_sim.py).
+Readings are checked every cycle in move, hold and policy (and when start begins the move):
+a non-finite value, an IMU quaternion whose norm is off 1 by more than QUAT_NORM_TOL, a
+gyroscope rate beyond MAX_GYRO, a joint velocity beyond DQ_LIMIT_FACTOR times the motor's
+velocity limit or an angle more than Q_RANGE_TOL outside the joint's range -> damping, reason
+"bad_state" and the reading in `fault`. A command with a non-finite field is never returned:
+damping instead, reason "bad_command".
+
+The shipped policy presses its ankles toward their pitch limits (targets past the range in
+~40 % of its cycles; the joint itself stays ~0.45 rad inside), as training let it (the
+simulator limits the force, not the target). With the default margin that torque is taken
+away and the simulated robot falls after ~7 s; it stands with `range_margin` 0.3
+(tests/test_deploy_sim.py), an explicit setting (`dbhl deploy --range-margin 0.3`).
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +54,15 @@ class Phase(enum.Enum):
     DAMPING = "damping"
 
 
+RANGE_MARGIN = 0.03  # rad: how far past a joint's stop a target may lie (kp * 0.03 into it)
+MAX_RANGE_MARGIN = 0.5  # rad: the widest margin allowed
+# Readings beyond these are no robot's: the controller goes to damping (docs/deploy.md)
+QUAT_NORM_TOL = 0.05  # | |quaternion| - 1 |
+MAX_GYRO = 30.0  # rad/s per axis (~1700 deg/s; IMUs saturate at 2000 deg/s = 34.9 rad/s)
+DQ_LIMIT_FACTOR = 2.0  # |dq| beyond twice the motor's velocity limit
+Q_RANGE_TOL = 0.25  # rad: an angle this far outside the joint's range
+
+
 @dataclass(frozen=True)
 class DeployConfig:
     move_time_s: float = 2.0
@@ -53,6 +71,22 @@ class DeployConfig:
     command: tuple[float, float, float] | None = None  # fixed (vx, vy, wz); None: the sticks
     stick_scale: tuple[float, float, float] = (0.5, 0.2, 0.5)  # m/s, m/s, rad/s at full stick
     robot: str = "h1_2"
+    range_margin: float = RANGE_MARGIN  # rad past each joint's range a target may lie
+
+
+def command_limits(contract: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of [vx, vy, wz]: the contract's command ranges and max yaw rate."""
+    c = contract.get("commands")
+    if not isinstance(c, dict) or not all(k in c for k in ("vx", "vy", "max_yaw_rate")):
+        raise DbhlError("the policy contract has no command ranges ('commands': vx, vy, "
+                        "max_yaw_rate); allowed: a contract from `dbhl export`")
+    w = float(c["max_yaw_rate"])
+    return (np.array([c["vx"][0], c["vy"][0], -w], dtype=np.float64),
+            np.array([c["vx"][1], c["vy"][1], w], dtype=np.float64))
+
+
+def _vec(x) -> str:
+    return "[" + ", ".join(f"{float(v):g}" for v in x) + "]"
 
 
 def check_contract(policy: OnnxPolicy, robot: str = "h1_2") -> None:
@@ -75,12 +109,25 @@ class Controller:
         self.policy = policy
         figs = load_figures(cfg.robot)
         self.n = len(policy.motor_names)
+        if not 0.0 <= cfg.range_margin <= MAX_RANGE_MARGIN:
+            raise DbhlError(f"range_margin {cfg.range_margin} is out of range; allowed: "
+                            f"[0, {MAX_RANGE_MARGIN}] rad")
         self.reach = policy.effort_limit / np.maximum(policy.kp, 1e-6)  # effort-limited offset
-        self.lo = np.array([figs.joint(j).range[0] for j in policy.motor_names]) - self.reach
-        self.hi = np.array([figs.joint(j).range[1] for j in policy.motor_names]) + self.reach
+        self.range_lo = np.array([figs.joint(j).range[0] for j in policy.motor_names])
+        self.range_hi = np.array([figs.joint(j).range[1] for j in policy.motor_names])
+        self.lo = self.range_lo - cfg.range_margin
+        self.hi = self.range_hi + cfg.range_margin
+        self.dq_max = DQ_LIMIT_FACTOR * np.array([figs.joint(j).velocity_limit
+                                                  for j in policy.motor_names])
+        self.cmd_lo, self.cmd_hi = command_limits(policy.contract)
+        self.notices: list[str] = self._command_notices()  # said once, at start
+        self.fixed_command = None if cfg.command is None else np.clip(
+            np.array(cfg.command, dtype=np.float64), self.cmd_lo, self.cmd_hi)
         self.observer = policy.observer(1)
         self.phase = Phase.WAIT
-        self.damping_reason: str | None = None  # "select", "watchdog" or "stop"
+        # "select", "watchdog", "stop", "bad_state" or "bad_command" (then `fault` says what)
+        self.damping_reason: str | None = None
+        self.fault: str | None = None
         self.last_state: LowState | None = None
         self.last_state_time = -np.inf
         self.phase_start = 0.0
@@ -103,7 +150,12 @@ class Controller:
         buttons = parse_remote(s.wireless_remote).buttons
         if self.phase is Phase.WAIT:
             self._enter(Phase.ZERO_TORQUE, now)
-        if stale and self.phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY):
+        active = self.phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY) or (
+            self.phase is Phase.ZERO_TORQUE and "start" in buttons)
+        fault = self.reading_fault(s) if active else None
+        if fault is not None:
+            self._enter(Phase.DAMPING, now, "bad_state", fault)
+        elif stale and self.phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY):
             self._enter(Phase.DAMPING, now, "watchdog")
         elif "select" in buttons and self.phase is not Phase.DAMPING:
             self._enter(Phase.DAMPING, now, "select")
@@ -116,18 +168,84 @@ class Controller:
             self.observer.reset()
             self.last_action[:] = 0.0
             self._enter(Phase.POLICY, now)
-        return self._command(s, self.phase, now)
+        return self._guarded(s, now)
 
     def stop(self, now: float) -> LowCmd:
         """Ctrl-C or an error: damping, whatever the phase."""
         if self.phase is not Phase.DAMPING:
             self._enter(Phase.DAMPING, now, "stop")
-        return self._command(self.last_state, Phase.DAMPING, now)
+        return self._guarded(self.last_state, now)
 
-    def _enter(self, phase: Phase, now: float, reason: str | None = None) -> None:
+    def _enter(self, phase: Phase, now: float, reason: str | None = None,
+               fault: str | None = None) -> None:
         self.phase, self.phase_start = phase, now
         if phase is Phase.DAMPING:
-            self.damping_reason = reason
+            self.damping_reason, self.fault = reason, fault
+
+    # ------------------------------------------------------------------ checks
+    def reading_fault(self, s: LowState) -> str | None:
+        """What is impossible in this LowState (one line), or None when it is plausible."""
+        quat, gyro = tuple(s.quaternion), tuple(s.gyroscope)  # plain floats: cheaper here
+        if not all(math.isfinite(v) for v in quat):
+            return f"IMU quaternion {_vec(quat)} is not finite"
+        norm = math.sqrt(sum(v * v for v in quat))
+        if abs(norm - 1.0) > QUAT_NORM_TOL:
+            return (f"IMU quaternion {_vec(quat)} has norm {norm:.3g}; allowed: 1 +- "
+                    f"{QUAT_NORM_TOL:g}")
+        if not all(math.isfinite(v) and abs(v) <= MAX_GYRO for v in gyro):
+            return f"IMU gyroscope {_vec(gyro)} rad/s; allowed: finite, |w| <= {MAX_GYRO:g}"
+        names = self.policy.motor_names
+        q, dq = np.array([(m.q, m.dq) for m in s.motor_state[:self.n]], dtype=np.float64).T
+        with np.errstate(invalid="ignore"):
+            bad_q = ~((q >= self.range_lo - Q_RANGE_TOL) & (q <= self.range_hi + Q_RANGE_TOL))
+            bad_dq = ~(np.abs(dq) <= self.dq_max)  # NaN compares False: bad
+        if bad_q.any():
+            i = int(np.flatnonzero(bad_q)[0])
+            return (f"{names[i]} angle {q[i]:.4g} rad; allowed: its range "
+                    f"[{self.range_lo[i]:g}, {self.range_hi[i]:g}] +- {Q_RANGE_TOL:g}")
+        if bad_dq.any():
+            i = int(np.flatnonzero(bad_dq)[0])
+            return f"{names[i]} velocity {dq[i]:.4g} rad/s; allowed: |dq| <= {self.dq_max[i]:g}"
+        if self.fixed_command is None:
+            sticks = parse_remote(s.wireless_remote)
+            values = (sticks.lx, sticks.ly, sticks.rx)
+            if not all(math.isfinite(v) for v in values):
+                return f"remote sticks [lx, ly, rx] {_vec(values)} are not finite"
+        return None
+
+    def _command_notices(self) -> list[str]:
+        """One line per velocity command setting the contract's ranges clip."""
+        lo, hi, out = self.cmd_lo, self.cmd_hi, []
+        ranges = (f"vx [{lo[0]:g}, {hi[0]:g}], vy [{lo[1]:g}, {hi[1]:g}], |wz| <= {hi[2]:g}")
+        if self.cfg.command is not None:
+            cmd = np.array(self.cfg.command, dtype=np.float64)
+            if not np.isfinite(cmd).all():
+                raise DbhlError(f"--command {_vec(cmd)} is not finite")
+            clipped = np.clip(cmd, lo, hi)
+            if not np.array_equal(clipped, cmd):
+                out.append(f"--command {_vec(cmd)} is outside the policy's command ranges "
+                           f"({ranges}): clipped to {_vec(clipped)}")
+            return out
+        scale = np.array(self.cfg.stick_scale, dtype=np.float64)
+        if not np.isfinite(scale).all():
+            raise DbhlError(f"--stick-scale {_vec(scale)} is not finite")
+        full = np.abs(scale)  # the command at full stick is +-scale
+        if np.any(full > np.minimum(-lo, hi)):
+            out.append(f"--stick-scale {_vec(scale)} reaches past the policy's command ranges "
+                       f"({ranges}): stick commands are clipped to them")
+        return out
+
+    def _guarded(self, s: LowState | None, now: float) -> LowCmd:
+        """The phase's command; one with a non-finite field becomes damping (never sent)."""
+        cmd = self._command(s, self.phase, now)
+        if _finite(cmd):
+            return cmd
+        bad = [self.policy.motor_names[i] for i in range(self.n)
+               if not _finite_motor(cmd.motor_cmd[i])]
+        self._enter(Phase.DAMPING, now, "bad_command",
+                    f"the {self.phase.value} command for {', '.join(bad[:3])}"
+                    f"{'...' if len(bad) > 3 else ''} is not finite")
+        return self._command(s, Phase.DAMPING, now)
 
     # ------------------------------------------------------------------ commands
     def _q(self, s: LowState) -> np.ndarray:
@@ -137,9 +255,11 @@ class Controller:
         return np.array([m.dq for m in s.motor_state[:self.n]], dtype=np.float64)
 
     def velocity_command(self, s: LowState) -> np.ndarray:
-        if self.cfg.command is not None:
-            return np.array(self.cfg.command, dtype=np.float64)
-        return np.array(parse_remote(s.wireless_remote).velocity_command(self.cfg.stick_scale))
+        """[vx, vy, wz]: the fixed command or the sticks', within the contract's ranges."""
+        if self.fixed_command is not None:
+            return self.fixed_command.copy()
+        raw = parse_remote(s.wireless_remote).velocity_command(self.cfg.stick_scale)
+        return np.clip(np.array(raw, dtype=np.float64), self.cmd_lo, self.cmd_hi)
 
     def _policy_targets(self, s: LowState) -> np.ndarray:
         q, dq = self._q(s)[None], self._dq(s)[None]
@@ -166,7 +286,7 @@ class Controller:
             target = (1 - a) * self.move_from + a * p.default
         elif phase is Phase.POLICY and s is not None:
             target = self._policy_targets(s)
-        target = np.clip(target, self.lo, self.hi)
+        target = np.clip(target, self.lo, self.hi)  # the range +- range_margin
         if s is not None and phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY):
             q = self._q(s)
             target = np.clip(target, q - self.reach, q + self.reach)  # |kp (t - q)| <= effort
@@ -175,3 +295,13 @@ class Controller:
             cmd.motor_cmd[i] = MotorCmd(mode=1, q=float(target[i]), kp=float(kp[i]),
                                         kd=float(kd[i]))
         return cmd
+
+
+def _finite_motor(m: MotorCmd) -> bool:
+    return all(math.isfinite(v) for v in (m.q, m.dq, m.tau, m.kp, m.kd))
+
+
+def _finite(cmd: LowCmd) -> bool:
+    """Every motor field of the command is a finite number."""
+    return bool(np.isfinite([v for m in cmd.motor_cmd
+                             for v in (m.q, m.dq, m.tau, m.kp, m.kd)]).all())

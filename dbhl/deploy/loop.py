@@ -7,7 +7,8 @@ controller's LowCmd, sealed with its CRC, sent (not in a dry run), one line in t
 The robot is never left without a command: before the first LowState the controller sends
 damping; no LowState within `wait_s` ends the run with a one-line error after damping; Ctrl-C,
 SIGTERM, an error or the remote's select send damping for `exit_damping_s` before exiting;
-after the watchdog's damping the loop keeps sending damping until stopped.
+after the watchdog's damping, or a bad reading's (printed once, with the reading, and in the
+cycle log), the loop keeps sending damping until stopped.
 """
 
 from __future__ import annotations
@@ -72,13 +73,20 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
     period = controller.policy.control_dt
     log = CycleLog(cfg.log_path, _header(controller, cfg)) if cfg.log_path else None
     stats = {"cycles": 0, "skipped": 0, "bad_crc": 0, "sent": 0, "exit": ""}
+    for notice in controller.notices:  # e.g. a command the contract's ranges clip
+        print(f"dbhl deploy: {notice}", file=sys.stderr)
     t0 = clock()
     k, last_start, exit_at = 0, None, None
+    announced = False  # the damping reason of a fault, printed once
 
     def one_cycle(state: LowState | None, start: float, stopping: bool) -> None:
-        nonlocal last_start
+        nonlocal last_start, announced
         now = start - t0
         cmd = controller.stop(now) if stopping else controller.cycle(state, now)
+        if controller.fault is not None and not announced:
+            print(f"dbhl deploy: damping: {controller.damping_reason}: {controller.fault}",
+                  file=sys.stderr)
+            announced = True
         cmd.pack()  # seals cmd.crc
         if not cfg.dry_run:
             transport.send(cmd)
@@ -130,6 +138,7 @@ def run_loop(controller: Controller, transport: Transport, cfg: LoopConfig,
         if log is not None:
             log.close()
     stats["damping_reason"] = controller.damping_reason
+    stats["fault"] = controller.fault
     return stats
 
 
@@ -165,7 +174,9 @@ def _header(controller: Controller, cfg: LoopConfig) -> dict[str, Any]:
     p = controller.policy
     return {"policy": p.describe(), "motors": p.motor_names, "control_dt": p.control_dt,
             "dry_run": cfg.dry_run, "watchdog_s": controller.cfg.watchdog_s,
-            "command": controller.cfg.command, "started": time.time()}
+            "command": controller.cfg.command, "stick_scale": controller.cfg.stick_scale,
+            "range_margin": controller.cfg.range_margin, "notices": controller.notices,
+            "started": time.time()}
 
 
 def _record(controller: Controller, cmd: LowCmd, state: LowState | None, now: float,
@@ -180,6 +191,8 @@ def _record(controller: Controller, cmd: LowCmd, state: LowState | None, now: fl
         "kd": [m.kd for m in cmd.motor_cmd[:n]], "crc": cmd.crc,
         "mode_machine": cmd.mode_machine,
     }
+    if controller.phase is Phase.DAMPING:
+        rec.update(damping_reason=controller.damping_reason, fault=controller.fault)
     if s is not None:
         rec.update(q=[m.q for m in s.motor_state[:n]], dq=[m.dq for m in s.motor_state[:n]],
                    imu_quat=list(s.quaternion), imu_gyro=list(s.gyroscope))

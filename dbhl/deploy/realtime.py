@@ -1,7 +1,7 @@
 """Real-time scheduling for the control loops: SCHED_FIFO where the OS allows it.
 
 On a loaded machine a normal-priority loop wakes late (docs/deploy.md, Measured: with two other
-busy threads on the 2-core development VM, `dbhl deploy`'s control period p99 was 27-28 ms for
+busy threads on a shared 2-vCPU VM, `dbhl deploy`'s control period p99 was 27-28 ms for
 20 ms at normal priority, 21.1 ms under SCHED_FIFO). Call this before the DDS participant is
 made: the middleware's threads inherit the policy from the thread that starts them.
 """

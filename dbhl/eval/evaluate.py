@@ -12,7 +12,7 @@ import numpy as np
 from dbhl.eval.metrics import summarize
 from dbhl.eval.report import plot_against_width, table1, width_key
 from dbhl.eval.rollout import SimToSim, random_pushes, single_push
-from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, sim_settings
+from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, latency_steps, sim_settings
 from dbhl.files import save_figure, write_json
 from dbhl.runtime.policy import OnnxPolicy
 from dbhl.terrain.terrain import Terrain
@@ -41,6 +41,11 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
     steps = int(round(sim.duration_s / policy.control_dt))
     bar = _bar(len(todo) * steps, progress)
     rng = np.random.default_rng(cfg.seed)
+    spawn_rng = np.random.default_rng([cfg.seed, 1])  # pushes stay those of the seed
+    lag = latency_steps(cfg.latency_ms, sim.timestep)
+    conditions = {"latency_ms": round(lag * sim.timestep * 1000.0, 6), "latency_steps": lag,
+                  "latency_ms_requested": float(cfg.latency_ms),
+                  "start_noise": float(cfg.start_noise)}
     results: dict[str, dict[str, dict]] = {}
     began = time.perf_counter()
     timings = []
@@ -48,14 +53,16 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
         terrain = make_track(terrain_name) if width is None else \
             setting_terrain(terrain_name, width, cfg)
         runner = SimToSim(policy, terrain, cfg.episodes, timestep=sim.timestep,
-                          substeps=sim.substeps, nthread=cfg.nthread)
+                          substeps=sim.substeps, nthread=cfg.nthread,
+                          latency_ms=cfg.latency_ms)
         push = None
         if terrain_name == "flat":  # the paper's flat setting is the push test
             push = random_pushes(cfg.episodes, sim.duration_s, cfg.push.max_velocity,
                                  cfg.push.mean_interval_s, rng)
         start = time.perf_counter()
         out = runner.run(sim.duration_s, sim.speed, push=push,
-                         progress=bar.update if bar is not None else None)
+                         progress=bar.update if bar is not None else None,
+                         start_noise=cfg.start_noise, rng=spawn_rng)
         timings.append(time.perf_counter() - start)
         key = width_key(width if width is not None else _track_width(terrain_name))
         results.setdefault(terrain_name, {})[key] = {
@@ -65,7 +72,8 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
         bar.close()
     return {"policy": str(policy_path), "source": policy.contract.get("source", {}),
             "task": policy.contract.get("task"), "sim": vars(sim) | {"name": cfg.sim},
-            "push": vars(cfg.push), "seed": cfg.seed, "results": results,
+            "push": vars(cfg.push), "conditions": conditions, "seed": cfg.seed,
+            "results": results,
             "seconds": time.perf_counter() - began, "seconds_per_setting": timings}
 
 
@@ -75,9 +83,14 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
     out = Path(out_dir)
     paths = {"json": write_json(out / "eval.json", report)}
     sim: dict = report["sim"]
+    cond = report.get("conditions", {})
     header = (f"Sim-to-sim ({sim['name']}: dt {sim['timestep']} x {sim['substeps']}, "
-              f"{sim['duration_s']:g} s at {sim['speed']:g} m/s), "
-              f"{_episodes(report)} episodes per setting; success = x-displacement >= 4 m.\n\n")
+              f"{sim['duration_s']:g} s at {sim['speed']:g} m/s; latency "
+              f"{cond.get('latency_ms', 0.0):g} ms, start noise "
+              f"±{cond.get('start_noise', 0.0):g} rad), {_episodes(report)} episodes per "
+              "setting; x-displacement = the rear foot's x before the fall; success = "
+              "x-displacement >= 4 m; falls = episodes that fell."
+              "\n\n")
     (out / "table1.md").write_text(header + table1(report["results"],
                                                    {name: report["results"]}) + "\n")
     paths["table"] = out / "table1.md"
@@ -111,8 +124,9 @@ def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: flo
         if snapshots:
             from dbhl.viz.snapshots import push_snapshots
 
-            push_snapshots(policy, setting_terrain("flat", width, cfg), sim, at_s, delta_vy,
-                           out / f"push_{name}.png")
+            one = SimToSim(policy, setting_terrain("flat", width, cfg), 1,
+                           timestep=sim.timestep, substeps=sim.substeps)
+            push_snapshots(one, single_push(1, at_s, delta_vy), out / f"push_{name}.png")
     _plot_push(traces, out / "push_zmp.png", at_s)
     write_json(out / "push.json", {"width": width, "at_s": at_s, "delta_vy": delta_vy,
                                    "traces": traces})

@@ -20,7 +20,8 @@ def table1(results: Mapping[str, Mapping], methods: Mapping[str, Mapping] | None
     """Markdown table: one row per method and metric, one column per terrain x width.
 
     `results` is one method's {terrain: {width: metrics}}; `methods` {name: results} for
-    several (Table I compares DBHL, DBHL w/o Upper and URG)."""
+    several (Table I compares DBHL, DBHL w/o Upper and URG). Metrics with `falls` add a row
+    of falls / episodes."""
     methods = dict(methods or {"policy": results})
     first = next(iter(methods.values()))
     cols = [(t, w) for t in first for w in first[t]]
@@ -36,6 +37,12 @@ def table1(results: Mapping[str, Mapping], methods: Mapping[str, Mapping] | None
                 cells.append(fmt.format(m[metric], m[std]) if m else "—")
             label = "success" if metric == "success_rate" else "MXD (m)"
             rows.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+        if any("falls" in m for by_width in res.values() for m in by_width.values()):
+            cells = []
+            for t, w in cols:
+                m = res.get(t, {}).get(w)
+                cells.append(f"{m['falls']}/{m['episodes']}" if m and "falls" in m else "—")
+            rows.append(f"| {name} | falls | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 

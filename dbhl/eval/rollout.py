@@ -6,10 +6,17 @@ gyro) -> `dbhl.runtime.Observer` -> onnxruntime -> PD targets -> `substeps` phys
 policy sees nothing else. The evaluator itself also reads the pelvis position (x-displacement,
 falls) and, on request, the feet's contact wrenches (the ZMP distance for plots).
 
-A world has fallen when its pelvis tilts past 1 rad, sinks 0.4 m below the walkway top under it,
-a sole drops 0.25 m below the walkway (off the path) or it goes numerically unstable; from then
-on its x-displacement is frozen at the value of the fall. The episode ends for all worlds at
-the duration, or earlier when every world has fallen.
+Robot conditions: `latency_ms` delays every PD target by that many ms of physics steps (the
+target computed from the observation at t is applied from t + latency; until then the previous
+one is held, the default pose before the first); `start_noise` R adds U(-R, R) rad to every
+joint angle at spawn (within its range), the pelvis lowered or raised so that the lowest point
+of the feet's collision boxes is where it is in the default pose (on the walkway).
+
+A world has fallen when its pelvis tilts past 1 rad, comes within 0.4 m of the walkway top,
+a sole drops 0.25 m below the walkway (off the path) or it goes numerically unstable; its
+x-displacement is its rear sole's x at its last control step before that (dbhl.eval.metrics)
+minus the start. The episode ends for all worlds at the duration, or earlier when every world
+has fallen.
 """
 
 from __future__ import annotations
@@ -21,9 +28,13 @@ import mujoco
 import numpy as np
 import torch
 
-from dbhl.errors import DbhlError
+from dbhl.errors import DbhlError, check_range
+from dbhl.eval.metrics import RearFootDisplacement
+from dbhl.eval.settings import MAX_START_NOISE, latency_steps
+from dbhl.robot.build import FEET
 from dbhl.robot.config import RobotModelConfig
 from dbhl.runtime.frames import quat_to_matrix
+from dbhl.runtime.gains import check_gains
 from dbhl.runtime.policy import OnnxPolicy
 from dbhl.scene import build_scene, home_qpos
 from dbhl.sim.cpu import CpuBackend
@@ -40,13 +51,20 @@ FOOT_DROP = 0.25  # m below the walkway top
 class EpisodeBatch:
     """The outcome of one batch of episodes."""
 
-    x_displacement: np.ndarray  # (N,) m, at the end or at the fall
+    x_displacement: np.ndarray  # (N,) m, the rear foot's, before the fall (dbhl.eval.metrics)
     fell: np.ndarray  # (N,) bool
     fall_time: np.ndarray  # (N,) s (inf: never fell)
     duration_s: float
+    x_at_fall: np.ndarray | None = None  # (N,) m, pelvis x - start when the fall was detected
+    spawn_qpos: np.ndarray | None = None  # (N, nq) the state each episode started in
     times: np.ndarray | None = None  # (T,) s, when traces were recorded
     zmp_distance: np.ndarray | None = None  # (T, N) m, NaN where no valid ZMP
     lateral: np.ndarray | None = None  # (T, N) pelvis y (m)
+    forward: np.ndarray | None = None  # (T + 1, N) pelvis x (m), row 0 the start
+    rear_x: np.ndarray | None = None  # (T + 1, N) the smaller of the two soles' x (m)
+    tilt: np.ndarray | None = None  # (T + 1, N) pelvis tilt from the vertical (rad)
+    height: np.ndarray | None = None  # (T + 1, N) pelvis height above the walkway top (m)
+    fallen: np.ndarray | None = None  # (T + 1, N) bool, fallen by that step
     unstable: int = 0
 
 
@@ -77,19 +95,27 @@ class SimToSim:
     """`num_envs` copies of the robot on one terrain, driven by an ONNX policy."""
 
     def __init__(self, policy: OnnxPolicy, terrain: Terrain, num_envs: int, *,
-                 timestep: float, substeps: int, nthread: int = 0) -> None:
+                 timestep: float, substeps: int, nthread: int = 0,
+                 latency_ms: float = 0.0) -> None:
         if abs(timestep * substeps - policy.control_dt) > 1e-9:
             raise DbhlError(f"timestep {timestep} x {substeps} substeps != the policy's control "
                             f"dt {policy.control_dt}")
+        self.latency_steps = latency_steps(latency_ms, timestep)
+        self.latency_ms = round(self.latency_steps * timestep * 1000.0, 6)  # as applied
         robot = policy.contract.get("robot", "h1_2")
         self.policy, self.terrain, self.num_envs = policy, terrain, num_envs
         self.model = build_scene(terrain, robot, RobotModelConfig(timestep=timestep))
-        _check_gains(self.model, policy)
+        check_gains(self.model, policy)
         self.substeps = substeps
         self.sim = CpuBackend(self.model, num_envs, nthread=nthread)
         self.queries = TerrainQueries(terrain)
         self.qpos0 = home_qpos(self.model, robot)
         m = self.model
+        self._scratch = mujoco.MjData(m)  # spawn kinematics
+        feet = [m.body(f).id for f in FEET.values()]
+        self._sole_geoms = np.flatnonzero(np.isin(m.geom_bodyid, feet) &  # their contact boxes
+                                          (m.geom_type == mujoco.mjtGeom.mjGEOM_BOX) &
+                                          ((m.geom_contype | m.geom_conaffinity) != 0))
         self._adr = {n: (int(m.sensor(n).adr[0]), int(m.sensor(n).dim[0])) for n in
                      ("imu_quat", "imu_gyro", "pelvis_pos", "pelvis_quat", "left_sole_pos",
                       "right_sole_pos", "left_foot_contact", "right_foot_contact")}
@@ -103,23 +129,35 @@ class SimToSim:
         return np.stack([self._sensor(f"left_{name}"), self._sensor(f"right_{name}")], 1)
 
     def run(self, duration_s: float, speed: float, *, push: Push | None = None,
-            record: bool = False, progress=None, on_step=None) -> EpisodeBatch:
+            record: bool = False, progress=None, on_step=None, start_noise: float = 0.0,
+            rng: np.random.Generator | None = None) -> EpisodeBatch:
         """Episodes of `duration_s` at the heading command `speed`. `on_step(t)` is called
-        after every control step (snapshots); `progress(k)` counts control steps."""
+        after every control step (snapshots); `progress(k)` counts control steps;
+        `start_noise` (rad) perturbs the spawn's joint angles, drawn from `rng`."""
         n, p = self.num_envs, self.policy
-        qpos = np.repeat(self.qpos0[None], n, 0)
+        qpos = self.spawn_qpos(start_noise, rng)
         ctrl = np.repeat(p.default[None], n, 0)
         self.sim.reset(torch.arange(n), torch.as_tensor(qpos), torch.zeros(n, self.model.nv),
                        torch.as_tensor(ctrl))
         observer = p.observer(n)
         x0 = self._sensor("pelvis_pos")[:, 0].copy()
         x_prev = x0.copy()
+        rear0 = self._rear_x()
+        rear_prev = rear0.copy()
+        walked = RearFootDisplacement(rear0)
         last_action = np.zeros((n, p.num_actions))
         fell = np.zeros(n, dtype=bool)
         fall_time = np.full(n, np.inf)
         x_at_fall = np.zeros(n)
         steps = int(round(duration_s / p.control_dt))
+        # latency d = lag * substeps + split physics steps: in control step k the target of
+        # step k - lag - 1 is held for `split` physics steps, then that of step k - lag applies
+        lag, split = divmod(self.latency_steps, self.substeps)
+        pending = [ctrl.copy() for _ in range(lag + 1)]  # targets of steps k - lag - 1 .. k - 1
         times, zmp_d, lateral = [], [], []
+        tilt0, height0 = self._upright_state()
+        forward, tilts, heights, fallen = [x0.copy()], [tilt0], [height0], [fell.copy()]
+        rears = [rear0.copy()]
         pushed = np.zeros(push.times.shape, dtype=bool) if push is not None else None
         unstable_total = 0
         for k in range(steps):
@@ -131,31 +169,45 @@ class SimToSim:
             command = observer.heading_command(np.full(n, speed), r_pelvis)
             obs = observer.observe(q, dq, iq, ig, command, last_action)
             last_action = p.act(obs).astype(np.float64)
-            self.sim.ctrl[:] = torch.as_tensor(p.targets(last_action))
+            pending.append(p.targets(last_action))
+            held, due_now = pending[0], pending[1]
+            pending.pop(0)
             if push is not None:
                 due = (push.times <= t + 1e-9) & ~pushed
                 if due.any():
                     kick = (push.delta_v * due[..., None]).sum(0)
                     self.sim.qvel[:, :2] += torch.as_tensor(kick)
                     pushed |= due
-            report = self.sim.step(self.substeps)
-            bad = report.unstable.numpy().astype(bool)
+            bad = np.zeros(n, dtype=bool)
+            for target, nstep in ((held, split), (due_now, self.substeps - split)):
+                if nstep:
+                    self.sim.ctrl[:] = torch.as_tensor(target)
+                    bad |= self.sim.step(nstep).unstable.numpy().astype(bool)
             if bad.any():  # counted as a fall; the world restarts so NaNs do not linger
                 unstable_total += int(bad.sum())
                 ids = np.flatnonzero(bad)
                 self.sim.reset(torch.as_tensor(ids), torch.as_tensor(qpos[ids]),
                                torch.zeros(len(ids), self.model.nv), torch.as_tensor(ctrl[ids]))
             x_now = np.where(bad, x_prev, self._sensor("pelvis_pos")[:, 0])
+            rear_now = np.where(bad, rear_prev, self._rear_x())
+            rear_prev = rear_now
             now = self._fallen() | bad
             new = now & ~fell
             x_at_fall[new] = x_now[new] - x0[new]
             x_prev = x_now
             fall_time[new] = t + p.control_dt
             fell |= now
+            walked.update(rear_now, fell)
             if record:
+                tilt, height = self._upright_state()
+                rears.append(rear_now.copy())
                 times.append(t + p.control_dt)
                 zmp_d.append(np.where(fell, np.nan, self._zmp_distance()))
                 lateral.append(self._sensor("pelvis_pos")[:, 1].copy())
+                forward.append(x_now.copy())
+                tilts.append(tilt)
+                heights.append(height)
+                fallen.append(fell.copy())
             if on_step is not None:
                 on_step(t + p.control_dt)
             if progress is not None:
@@ -164,13 +216,60 @@ class SimToSim:
                 if progress is not None:
                     progress(steps - k - 1)
                 break
-        x_end = self._sensor("pelvis_pos")[:, 0] - x0
-        x_disp = np.where(fell, x_at_fall, x_end)
-        out = EpisodeBatch(x_disp, fell, fall_time, duration_s, unstable=unstable_total)
+        out = EpisodeBatch(walked.value.copy(), fell, fall_time, duration_s,
+                           x_at_fall=np.where(fell, x_at_fall, np.nan), spawn_qpos=qpos,
+                           unstable=unstable_total)
         if record:
             out.times, out.zmp_distance = np.array(times), np.array(zmp_d)
             out.lateral = np.array(lateral)
+            out.forward, out.tilt = np.array(forward), np.array(tilts)
+            out.rear_x = np.array(rears)
+            out.height, out.fallen = np.array(heights), np.array(fallen)
         return out
+
+    def spawn_qpos(self, start_noise: float = 0.0, rng: np.random.Generator | None = None
+                   ) -> np.ndarray:
+        """(N, nq) spawn states: the default standing pose, its joint angles + U(-R, R) rad
+        clipped to their ranges, the pelvis shifted in z so that the lowest point of the feet's
+        collision boxes is as high as in the default pose."""
+        check_range("start_noise", start_noise, 0.0, MAX_START_NOISE)
+        qpos = np.repeat(self.qpos0[None], self.num_envs, 0)
+        if start_noise == 0:
+            return qpos
+        rng = np.random.default_rng() if rng is None else rng
+        m = self.model
+        joints = np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+        adr = m.jnt_qposadr[joints]
+        noisy = qpos[:, adr] + rng.uniform(-start_noise, start_noise, (self.num_envs, len(adr)))
+        limited = m.jnt_limited[joints].astype(bool)
+        lo = np.where(limited, m.jnt_range[joints, 0], -np.inf)
+        hi = np.where(limited, m.jnt_range[joints, 1], np.inf)
+        qpos[:, adr] = np.clip(noisy, lo, hi)
+        sole_z = self._lowest_sole(self.qpos0)
+        for i in range(self.num_envs):
+            qpos[i, 2] += sole_z - self._lowest_sole(qpos[i])
+        return qpos
+
+    def _lowest_sole(self, qpos: np.ndarray) -> float:
+        """The lowest point of the feet's collision boxes at `qpos` (world z)."""
+        data = self._scratch
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, data)
+        g = self._sole_geoms
+        rot = data.geom_xmat[g].reshape(-1, 3, 3)
+        return float((data.geom_xpos[g, 2] -
+                      (np.abs(rot[:, 2, :]) * self.model.geom_size[g]).sum(1)).min())
+
+    def _rear_x(self) -> np.ndarray:
+        """(N,) the smaller of the two soles' x: the rear foot."""
+        return self._feet("sole_pos")[..., 0].min(axis=1).astype(np.float64)
+
+    def _upright_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) pelvis tilt from the vertical (rad), (N,) pelvis height above the walkway top."""
+        pos = self._sensor("pelvis_pos")
+        cos = np.clip(quat_to_matrix(self._sensor("pelvis_quat"))[:, 2, 2], -1.0, 1.0)
+        height = pos[:, 2] - self.queries.centreline_top(pos[:, 0])
+        return np.arccos(cos), np.asarray(height, dtype=np.float64)
 
     def _fallen(self) -> np.ndarray:
         pos = self._sensor("pelvis_pos")
@@ -202,16 +301,3 @@ class SimToSim:
 
     def ground_wrench(self, world: int) -> tuple[torch.Tensor, torch.Tensor]:
         return zmp_lib.ground_wrench(torch.as_tensor(self._feet("foot_contact")[world:world + 1]))
-
-
-def _check_gains(model: mujoco.MjModel, policy: OnnxPolicy) -> None:
-    """The model's position actuators must carry the contract's PD gains (kp, kd)."""
-    kp = model.actuator_gainprm[:, 0]
-    kd = -model.actuator_biasprm[:, 2]
-    if len(kp) != len(policy.kp):
-        raise DbhlError(f"the robot model has {len(kp)} actuators; the policy contract has "
-                        f"{len(policy.kp)} joints")
-    if not (np.allclose(kp, policy.kp) and np.allclose(kd, policy.kd)):
-        model.actuator_gainprm[:, 0] = policy.kp
-        model.actuator_biasprm[:, 1] = -policy.kp
-        model.actuator_biasprm[:, 2] = -policy.kd

@@ -7,6 +7,7 @@ in MuJoCo 100 episodes of 25 s at a 0.3 m/s heading command. Success = x-displac
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from dbhl.errors import DbhlError, check_choice, check_range
@@ -17,6 +18,15 @@ EXTRA_TERRAINS = ("planar",)  # plain ground over the whole tile (no pit), width
 MIN_WIDTH, MAX_WIDTH = 0.15, 1.0  # the widths a tile's platforms admit
 SIMS = ("eval", "train")
 SUCCESS_DISTANCE = 4.0  # m of x-displacement (paper)
+MAX_LATENCY_MS = 100.0  # observation-to-action latency, ms
+MAX_START_NOISE = 0.5  # rad, uniform noise on the joint angles at spawn
+
+
+def latency_steps(latency_ms: float, timestep: float) -> int:
+    """The latency in whole physics steps: `latency_ms` / dt rounded to the nearest step, halves
+    up (1 ms at dt 0.002 s is 1 step, 0.9 ms 0 steps; at dt 0.005 s 7.5 ms is 2 steps)."""
+    check_range("latency_ms", latency_ms, 0.0, MAX_LATENCY_MS)
+    return int(math.floor(latency_ms / 1000.0 / timestep + 0.5 + 1e-9))
 
 
 @dataclass(frozen=True)
@@ -73,6 +83,8 @@ class EvalConfig:
     push: PushConfig = field(default_factory=PushConfig)
     seed: int = 0
     nthread: int = 0
+    latency_ms: float = 0.0  # the action from the observation at t is applied at t + latency
+    start_noise: float = 0.0  # rad: joint angles at spawn = default + U(-R, R)
 
     def __post_init__(self) -> None:
         if not self.terrains or not self.widths:
@@ -87,3 +99,5 @@ class EvalConfig:
             check_range("duration", self.duration_s, 0.0, 3600.0, low_open=True)
         if self.speed is not None:
             check_range("speed", self.speed, -1.0, 2.0)
+        check_range("latency_ms", self.latency_ms, 0.0, MAX_LATENCY_MS)
+        check_range("start_noise", self.start_noise, 0.0, MAX_START_NOISE)

@@ -61,6 +61,9 @@ def run_experiment(cfg: ExperimentConfig, log: Callable[[str], None] = print
     if unknown:
         raise DbhlError(f"--runs names {sorted(unknown)}; allowed: "
                         f"{', '.join(a.name for a in arms)}")
+    for dirs in cfg.runs.values():  # before anything is written
+        for run_dir in map(Path, dirs):
+            check_trained_run(run_dir)
     cfg.out.mkdir(parents=True, exist_ok=True)
     stages = [(arm, seed) for arm in arms for seed in range(_seeds(cfg, arm))]
     per_arm: dict[str, list[dict]] = {a.name: [] for a in arms}
@@ -83,6 +86,21 @@ def run_experiment(cfg: ExperimentConfig, log: Callable[[str], None] = print
     return result
 
 
+def check_trained_run(run_dir: Path) -> None:
+    """A `--runs` entry must hold an exported policy; say how to get one where it can."""
+    from dbhl.learner.checkpoint import latest_checkpoint
+
+    if not run_dir.is_dir():
+        raise DbhlError(f"--runs: {str(run_dir)!r} is not a directory")
+    if (run_dir / "policy.onnx").is_file():
+        return
+    if latest_checkpoint(run_dir) is not None:
+        raise DbhlError(f"--runs: {str(run_dir)!r} has no policy.onnx; export it first: "
+                        f"dbhl export {run_dir} --out {run_dir}")
+    raise DbhlError(f"--runs: {str(run_dir)!r} holds neither an exported policy (policy.onnx) "
+                    "nor a checkpoint")
+
+
 def _seeds(cfg: ExperimentConfig, arm: Arm) -> int:
     return len(cfg.runs[arm.name]) if arm.name in cfg.runs else cfg.seeds
 
@@ -92,12 +110,8 @@ def _train_stage(cfg: ExperimentConfig, arm: Arm, seed: int, prefix: str,
     from dbhl.learner.checkpoint import latest_checkpoint
     from dbhl.learner.run import RUN_FILE, TrainingRun, TrainSettings
 
-    if arm.name in cfg.runs:  # an already trained run: only its export is needed
-        run_dir = Path(cfg.runs[arm.name][seed])
-        if not (run_dir / "policy.onnx").is_file():
-            raise DbhlError(f"{run_dir} has no policy.onnx (run `dbhl export {run_dir} --out "
-                            f"{run_dir}`)")
-        return run_dir
+    if arm.name in cfg.runs:  # an already trained run (checked by run_experiment)
+        return Path(cfg.runs[arm.name][seed])
     run_dir = cfg.out / "runs" / slug(arm.name) / f"seed{seed}"
     if (run_dir / DONE_FILE).is_file():
         log(f"{prefix}: trained ({run_dir})")

@@ -1,9 +1,10 @@
 """Typed learner configs: PPO with a reward-vector critic and the symmetry loss (paper Eq. 12).
 
-The defaults are legged_gym's / rsl_rl's PPO (design.md): 24 steps per env, 5 epochs, 4
-minibatches, lr 1e-3 adaptive on KL 0.01, entropy 0.01, gamma 0.99, lambda 0.95, clip 0.2, max grad
-norm 1, MLP 512-256-128 ELU, observation normalization, Gaussian policy. `LearnerConfig.to_rsl_rl()`
-gives the dict rsl-rl-lib 5.5.1's `OnPolicyRunner` reads (`train_cfg`).
+The defaults are legged_gym's / rsl_rl's PPO (legged_gym's `LeggedRobotCfgPPO`): 24 steps
+per env, 5 epochs, 4 minibatches, lr 1e-3 adaptive on KL 0.01, entropy 0.01, gamma 0.99,
+lambda 0.95, clip 0.2, max grad norm 1, MLP 512-256-128 ELU, observation normalization,
+Gaussian policy. `LearnerConfig.to_rsl_rl()` gives the dict rsl-rl-lib 5.5.1's
+`OnPolicyRunner` reads (`train_cfg`).
 """
 
 from __future__ import annotations
@@ -177,21 +178,32 @@ class LearnerConfig:
 
 
 def gpu_learner_config() -> LearnerConfig:
-    """legged_gym / rsl_rl defaults (design.md), for thousands of worlds on a GPU."""
+    """legged_gym's / rsl_rl's PPO defaults (`LeggedRobotCfgPPO`), for thousands of worlds on a
+    GPU."""
     return LearnerConfig()
 
 
 def cpu_learner_config() -> LearnerConfig:
     """For a few hundred worlds on a 2-core CPU: 256-128-64 networks, 2 epochs of 2
-    mini-batches. The GPU defaults' update (512-256-128, 5 x 4) costs ~4.7x more per iteration
-    than this one and ~1.4x the physics; measured side by side on the dbhl task (512 worlds,
-    one thread each, docs/learner.md) this one learned at least as much per env step over the
-    first 135k steps. Every field stays overridable."""
+    mini-batches, 12 steps per env per iteration, entropy coefficient 0.005.
+
+    - The GPU defaults' update (512-256-128, 5 x 4) costs ~4.7x more per iteration than this one
+      and ~1.4x the physics; side by side on the dbhl task (512 worlds) this one learned at least
+      as much per env step over the first 135k steps.
+    - With the adaptive learning rate, how far the policy moves per iteration is set by the KL
+      target (0.01), not by the number of gradient steps: 5 epochs ran at KL 0.025-0.03 with the
+      rate cut to 3e-4, 2 epochs at KL 0.02 with 2e-3 (docs/results.md). So an iteration of
+      6k samples (512 worlds x 12 steps) gets the same policy change as one of 12k: twice the
+      updates per env step at the same cost per sample.
+    - Entropy 0.01 (legged_gym's) drove the policy's std up from 0.80 to 0.98 in 1.5M env steps
+      of the dbhl task; at 0.005 it holds ~0.80.
+    Every field stays overridable."""
     small = (256, 128, 64)
     cfg = LearnerConfig()
-    return replace(cfg, actor=replace(cfg.actor, hidden_dims=small),
+    return replace(cfg, num_steps_per_env=12, actor=replace(cfg.actor, hidden_dims=small),
                    critic=replace(cfg.critic, hidden_dims=small),
-                   algorithm=replace(cfg.algorithm, num_learning_epochs=2, num_mini_batches=2))
+                   algorithm=replace(cfg.algorithm, num_learning_epochs=2, num_mini_batches=2,
+                                     entropy_coef=0.005))
 
 
 LEARNER_PRESETS = {"gpu": gpu_learner_config, "cpu": cpu_learner_config}

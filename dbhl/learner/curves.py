@@ -1,5 +1,7 @@
 """Training curves of a run from its TensorBoard events: mean reward, episode length, terrain
-level, a few per-term rewards, the per-head values, against env steps (`dbhl plot RUN`)."""
+level, a few per-term rewards, the per-head values, against env steps (`dbhl plot RUN`). A folder
+without events but with `train_log.csv` (a shipped policy: every iteration's scalars, one column
+per tag) is plotted from that."""
 
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ import numpy as np
 from dbhl.errors import DbhlError
 from dbhl.files import save_figure
 
+LOG_CSV = "train_log.csv"  # columns: iteration, env_steps, then one per TensorBoard tag
+
 PANELS = (
     ("Train/mean_reward", "mean episode reward"),
     ("Train/mean_episode_length", "mean episode length (steps)"),
@@ -21,20 +25,76 @@ TERMS = ("lin_vel_tracking", "zmp", "angular_momentum", "alive", "action_smoothn
          "feet_air_time")
 
 
+# what `write_log_csv` keeps by default: the curves, the termination reasons, the critic
+LOG_PREFIXES = ("Train/", "Curriculum/", "Episode/", "Episode_Termination/", "Episode_Reward/",
+                "Perf/", "Loss/", "Policy/", "Value/total", "Return/total", "Sim/")
+
+
 def read_scalars(run_dir: str | os.PathLike) -> dict[str, dict[int, float]]:
-    """{tag: {iteration: value}} over every events file of the run (a resume adds files)."""
+    """{tag: {iteration: value}} of the whole run: its `train_log.csv` (the iterations of earlier
+    segments, e.g. a lineage cloned without its events), then every events file over it (a
+    resume adds files)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     files = sorted(Path(run_dir).glob("events.out.tfevents.*"))
-    if not files:
-        raise DbhlError(f"{str(run_dir)!r} holds no TensorBoard events")
-    out: dict[str, dict[int, float]] = {}
+    csv_path = Path(run_dir) / LOG_CSV
+    if not files and not csv_path.is_file():
+        raise DbhlError(f"{str(run_dir)!r} holds no TensorBoard events (nor {LOG_CSV})")
+    out: dict[str, dict[int, float]] = read_log_csv(csv_path) if csv_path.is_file() else {}
     for f in files:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
         acc.Reload()
         for tag in acc.Tags()["scalars"]:
             out.setdefault(tag, {}).update({e.step: e.value for e in acc.Scalars(tag)})
     return out
+
+
+def read_log_csv(path: str | os.PathLike) -> dict[str, dict[int, float]]:
+    """{tag: {iteration: value}} from a `train_log.csv` (empty cells: no value that iteration)."""
+    import csv
+
+    out: dict[str, dict[int, float]] = {}
+    try:
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                it = int(row.pop("iteration"))
+                row.pop("env_steps", None)
+                for tag, value in row.items():
+                    if tag and value not in (None, ""):
+                        out.setdefault(tag, {})[it] = float(value)
+    except (KeyError, TypeError, ValueError) as err:
+        raise DbhlError(f"{str(path)!r} is not a training log (iteration, env_steps, tags...: "
+                        f"{err})") from None
+    return out
+
+
+def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PREFIXES,
+                  steps_per_iteration: int | None = None) -> Path:
+    """`train_log.csv` of the whole run (CSV + events, see `read_scalars`): one row per
+    iteration, the tags starting with one of `prefixes`; written atomically."""
+    import csv
+    import io
+    import json
+
+    from dbhl.files import atomic_path
+
+    run_dir = Path(run_dir)
+    scalars = {t: v for t, v in read_scalars(run_dir).items() if t.startswith(prefixes)}
+    if steps_per_iteration is None:
+        cfg = json.loads((run_dir / "config.json").read_text())
+        steps_per_iteration = cfg["env"]["num_envs"] * cfg["learner"]["num_steps_per_env"]
+    tags = sorted(scalars)
+    its = sorted({i for d in scalars.values() for i in d})
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["iteration", "env_steps", *tags])
+    for it in its:
+        w.writerow([it, (it + 1) * steps_per_iteration,
+                    *(f"{scalars[t][it]:.6g}" if it in scalars[t] else "" for t in tags)])
+    path = run_dir / LOG_CSV
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(buf.getvalue())
+    return path
 
 
 def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
@@ -56,7 +116,7 @@ def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
         its = np.array(sorted(d))
         return (its + 1) * steps_per_iteration, np.array([d[i] for i in its])
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5))
+    fig, axes = plt.subplots(3, 3, figsize=(13, 9.5))
     for ax, (tag, title) in zip(axes.flat, PANELS, strict=False):
         x, y = xy(tag)
         ax.plot(x, y)
@@ -75,7 +135,46 @@ def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
             ax.plot(x, y, label=label)
     ax.set_title("critic", fontsize=10)
     ax.legend(fontsize=7)
+    ax = axes.flat[6]
+    for tag in sorted(t for t in scalars if t.startswith("Episode_Termination/")):
+        x, y = xy(tag)
+        if len(x) and np.nanmax(y) > 0:
+            ax.plot(x, y, label=tag.split("/")[1], lw=0.8)
+    ax.set_title("why episodes end (share of the ending ones)", fontsize=10)
+    ax.legend(fontsize=7)
+    ax = axes.flat[7]
+    for tag, label in (("Episode/forward_velocity", "forward velocity"),
+                       ("Episode/command_vx", "commanded v_x"),
+                       ("Curriculum/training_level", "training curriculum s")):
+        x, y = xy(tag)
+        if len(x):
+            ax.plot(x, y, label=label, lw=0.8)
+    ax.set_title("forward velocity (m/s), training level", fontsize=10)
+    ax.legend(fontsize=7)
+    _plot_lineage(axes.flat[8], Path(run_dir))
     for ax in axes.flat:
         ax.set_xlabel("env steps", fontsize=8)
         ax.grid(alpha=0.3)
     return save_figure(fig, path, dpi=100)
+
+
+def _plot_lineage(ax, run_dir: Path) -> None:
+    """Success at each evaluation of a lineage record (LINEAGE.json), against env steps."""
+    import json
+
+    ax.set_title("success at each lineage evaluation", fontsize=10)
+    path = run_dir / "LINEAGE.json"
+    if not path.is_file():
+        ax.text(0.5, 0.5, "no LINEAGE.json", ha="center", va="center", transform=ax.transAxes)
+        return
+    series: dict[str, list[tuple[int, float]]] = {}
+    for seg in json.loads(path.read_text()).get("segments", []):
+        for name, res in (seg.get("eval") or {}).items():
+            for setting, m in res.get("settings", {}).items():
+                series.setdefault(f"{name} {setting}", []).append(
+                    (seg["end_env_steps"], m["success_rate"]))
+    for label, pts in sorted(series.items()):
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label, lw=0.8)
+    ax.set_ylim(-0.02, 1.02)
+    if series:
+        ax.legend(fontsize=6)

@@ -9,8 +9,10 @@ adds:
   carrying the env's curriculum state and the logger's step/time counters, so a resumed run
   continues its curves where the killed one stopped;
 - a `learn` loop that runs to a total iteration count (a resumed run finishes the same run),
-  stops early at a wall-clock budget, saves on Ctrl-C, and shows a progress bar (iteration,
-  env steps/s, mean reward, mean terrain level, ETA) instead of rsl-rl's per-iteration text.
+  stops early at a wall-clock budget, saves on Ctrl-C and SIGTERM (`interrupted_by` then names
+  the signal), and shows a progress bar (iteration, env steps/s, mean reward, mean terrain
+  level, ETA) instead of rsl-rl's per-iteration text;
+- a checkpoint whose tensors do not fit the run's networks is one DbhlError naming the shapes.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import io
 import os
 import signal
 import statistics
+import sys
 import threading
 import time
 from pathlib import Path
@@ -31,6 +34,7 @@ from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import check_nan
 from rsl_rl.utils.logger import Logger
 
+from dbhl.errors import DbhlError
 from dbhl.learner.checkpoint import (
     checkpoint_name,
     load_checkpoint,
@@ -38,6 +42,7 @@ from dbhl.learner.checkpoint import (
     save_checkpoint,
 )
 from dbhl.learner.ppo import VectorPPO
+from dbhl.learner.segments import SegmentClock
 
 
 def distributed_rank() -> tuple[int, int]:
@@ -92,6 +97,7 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         self.logger.git_status_repos = []  # no git diffs copied into the run directory
         self.completed_iterations = 0  # iterations done so far (a resumed run starts here)
         self.last_checkpoint: Path | None = None
+        self.interrupted_by: int | None = None  # the signal that stopped the last `learn`
 
     def _configure_multi_gpu(self) -> None:
         """rsl-rl's torchrun setup (NCCL, one GPU per rank); on CPU ranks gloo instead, so the
@@ -133,7 +139,10 @@ class VectorOnPolicyRunner(OnPolicyRunner):
                 (Path(self.logger.log_dir) / "git").rmdir()
         bar = _progress_bar(start_it, total_it) if progress else None
         began = time.monotonic()
+        clock = SegmentClock(start_it, int(self.logger.tot_timesteps), str(self.device))
+        stopped_by = "iterations"
         it = start_it
+        self.interrupted_by = None
         try:
             handlers = _interrupt_on_signals()
             while it < total_it:
@@ -146,15 +155,20 @@ class VectorOnPolicyRunner(OnPolicyRunner):
                     bar.update(1)
                     bar.set_postfix_str(self.progress_text(), refresh=False)
                 if max_seconds is not None and time.monotonic() - began >= max_seconds:
+                    stopped_by = "max_minutes"
                     break
-        except KeyboardInterrupt:
-            _say(f"\ninterrupted at iteration {it}; saving a checkpoint")
+        except KeyboardInterrupt as err:
+            stopped_by = "interrupted"
+            self.interrupted_by = int(getattr(err, "signum", signal.SIGINT))
+            say(f"\ninterrupted by {signal.Signals(self.interrupted_by).name} at iteration {it}; "
+                "saving a checkpoint")
         finally:
             _restore_signals(locals().get("handlers", {}))
             if bar is not None:
                 bar.close()
             if self.logger.writer is not None and it > start_it:
                 self.save_run()
+                clock.finish(self.logger.log_dir, it, int(self.logger.tot_timesteps), stopped_by)
             if self.logger.writer is not None:
                 self.logger.writer.flush()
         return self.completed_iterations
@@ -189,8 +203,9 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         collect, learn = getattr(self, "last_times", (0.0, 0.0))
         fps = self.cfg["num_steps_per_env"] * self.env.num_envs / max(collect + learn, 1e-9)
         level = getattr(self.env, "mean_terrain_level", float("nan"))
-        return (f"{fps:,.0f} steps/s  reward {self.logger.mean_reward:.2f}  "
-                f"ep.len {self.logger.mean_episode_length:.0f}  level {level:.2f}")
+        return (f"{fps:,.0f} steps/s  reward {_shown(self.logger.mean_reward, '.2f')}  "
+                f"ep.len {_shown(self.logger.mean_episode_length, '.0f')}  "
+                f"level {_shown(level, '.2f')}")
 
     # ------------------------------------------------------------------ checkpoints
     def save_run(self) -> Path:
@@ -212,11 +227,37 @@ class VectorOnPolicyRunner(OnPolicyRunner):
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
         state = load_checkpoint(path, map_location=map_location or self.device)
+        if strict:
+            self._check_shapes(state, path, load_cfg)
         if self.alg.load(state, load_cfg, strict):
             self.completed_iterations = int(state["iter"])
             self.current_learning_iteration = self.completed_iterations
             self._restore_run_state(state.get("infos") or {})
         return state.get("infos") or {}
+
+    def _check_shapes(self, state: dict, path: str, load_cfg: dict | None) -> None:
+        """One DbhlError naming the tensors whose shapes differ (a checkpoint of other networks:
+        other layer widths, observations or actions), instead of torch's list of mismatches."""
+        parts = []
+        if load_cfg is None or load_cfg.get("actor"):
+            parts.append(("actor", self.alg._raw_actor, state["actor_state_dict"]))
+        names = state.get("reward_names")  # other heads: VectorPPO.load names them
+        if (load_cfg is None or load_cfg.get("critic")) and (
+                names is None or tuple(names) == tuple(self.alg.reward_names)):
+            parts.append(("critic", self.alg._raw_critic, state["critic_state_dict"]))
+        diffs = []
+        for what, module, saved in parts:
+            own = module.state_dict()
+            saved = saved if isinstance(saved, dict) else {}
+            for key in [*own, *(k for k in saved if k not in own)]:
+                theirs, ours = _shape(saved.get(key)), _shape(own.get(key))
+                if theirs != ours:
+                    diffs.append(f"{what} {key} {theirs or 'missing'} in the checkpoint, "
+                                 f"{ours or 'missing'} here")
+        if diffs:
+            more = f" (and {len(diffs) - 3} more)" if len(diffs) > 3 else ""
+            raise DbhlError(f"checkpoint {str(path)!r} does not fit this run's networks: "
+                            f"{'; '.join(diffs[:3])}{more}")
 
     def _run_state(self) -> dict[str, Any]:
         state: dict[str, Any] = {"tot_timesteps": int(self.logger.tot_timesteps),
@@ -242,6 +283,23 @@ class VectorOnPolicyRunner(OnPolicyRunner):
             restore_level(level)
 
 
+def _shape(value: Any) -> tuple[int, ...] | None:
+    return tuple(value.shape) if isinstance(value, torch.Tensor) else None
+
+
+def _shown(value: float, spec: str) -> str:
+    """A mean for the progress bar; "-" while there is none (no episode has ended yet)."""
+    return "-" if value != value else format(value, spec)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal turned into KeyboardInterrupt; `signum` says which."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
 def _interrupt_on_signals() -> dict:
     """SIGINT and SIGTERM raise KeyboardInterrupt in the loop, so both save a checkpoint: SIGTERM
     is what timeouts, containers and schedulers send, and a job a non-interactive shell starts in
@@ -250,7 +308,7 @@ def _interrupt_on_signals() -> dict:
         return {}
 
     def interrupt(signum, frame):
-        raise KeyboardInterrupt
+        raise Interrupted(signum)
 
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -263,10 +321,17 @@ def _restore_signals(previous: dict) -> None:
         signal.signal(sig, handler)
 
 
-def _say(text: str) -> None:
-    """Print, but a closed stdout (`| tee` killed by the same Ctrl-C) must not stop the save."""
-    with contextlib.suppress(OSError, ValueError):
+def say(text: str) -> None:
+    """Print, but a closed stdout (`| tee` killed by the same Ctrl-C) must not stop a save nor
+    change the exit status: from the first failed write on, stdout goes to the null device, so
+    the interpreter's last flush at exit does not fail either."""
+    try:
         print(text, flush=True)
+    except (OSError, ValueError):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, sys.stdout.fileno())
+            os.close(null)
 
 
 def _progress_bar(start: int, total: int):

@@ -1,7 +1,8 @@
 """The robot's physical figures, read from the data file shipped with the package.
 
-The data file is a verbatim extract of the project's figures (scripts/extract_h1_2_figures.py);
-every number in the built model comes from it, so the model can be checked against it.
+The data file is a verbatim extract of an H1-2 figures file compiled from Unitree's public sources
+(unitree_ros, unitree_mujoco, unitree_rl_gym; scripts/extract_h1_2_figures.py); every number in
+the built model comes from it, so the model can be checked against it.
 """
 
 from __future__ import annotations

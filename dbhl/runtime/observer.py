@@ -8,7 +8,7 @@ the evaluator and the deployment controller use this one class.
 The training task observes pelvis-frame quantities; the H1-2's IMU sits on the torso, behind the
 waist yaw joint. The pelvis orientation and angular velocity are recovered through that joint
 with the frames the contract's `imu` entry gives (pelvis <- torso at q = 0, the joint axis,
-torso <- IMU site):
+torso <- IMU site; a contract without it is an error unless `imu_at_pelvis` is given):
 
     R_pelvis = R_imu S^T J(q)^T B^T,   w_pelvis = B J(q) (S w_imu - a dq)
 
@@ -24,21 +24,24 @@ from typing import Any
 import numpy as np
 
 from dbhl.errors import DbhlError
+from dbhl.runtime.contract import check_joints
 from dbhl.runtime.frames import axis_angle_matrix, quat_to_matrix, yaw_of_matrix
 
 # the terms a robot can measure (a privileged critic term is never in an actor's contract)
 MEASURABLE = ("command", "joint_pos", "joint_vel", "base_ang_vel", "projected_gravity",
               "last_action", "gait_phase")
+IMU_KEYS = ("torso_in_pelvis", "site_in_torso", "waist_joint", "waist_axis")
 
 
 class Observer:
     """Batched observation builder for the actor groups of a policy contract."""
 
-    def __init__(self, contract: dict[str, Any], num_envs: int = 1) -> None:
+    def __init__(self, contract: dict[str, Any], num_envs: int = 1, *,
+                 imu_at_pelvis: bool = False) -> None:
         if num_envs < 1:
             raise DbhlError(f"num_envs={num_envs} is out of range; allowed: >= 1")
         self.contract, self.num_envs = contract, num_envs
-        motors = [j["name"] for j in contract["joints"]]
+        motors = check_joints(contract)
         self.num_motors = len(motors)
         self.default = np.array([j["default_angle"] for j in contract["joints"]])
         self.obs_ids = np.array([motors.index(n) for n in contract["observed_joints"]])
@@ -59,12 +62,7 @@ class Observer:
         if self.dim != contract["onnx"]["input_size"]:
             raise DbhlError(f"the observation layout has {self.dim} entries but the ONNX input "
                             f"has {contract['onnx']['input_size']}")
-        imu = contract.get("imu", {})
-        self.B = quat_to_matrix(np.array(imu.get("torso_in_pelvis", [1.0, 0, 0, 0])))
-        self.S = quat_to_matrix(np.array(imu.get("site_in_torso", [1.0, 0, 0, 0])))
-        self.axis = np.array(imu.get("waist_axis", [0.0, 0.0, 1.0]))
-        waist = imu.get("waist_joint")
-        self.waist_id = motors.index(waist) if waist in motors else None
+        self._imu_frames(contract, motors, imu_at_pelvis)
         cmd = contract.get("commands", {})
         self.heading_gain = float(cmd.get("heading_gain", 0.5))
         self.max_yaw_rate = float(cmd.get("max_yaw_rate", 1.0))
@@ -73,6 +71,44 @@ class Observer:
         self._hist = [np.zeros((num_envs, t["history"], t["dim"])) for t, _ in self.terms]
         self._pending = np.ones(num_envs, dtype=bool)
         self.steps = np.zeros(num_envs, dtype=np.int64)  # control steps since reset
+
+    def _imu_frames(self, contract: dict[str, Any], motors: list[str],
+                    imu_at_pelvis: bool) -> None:
+        """The contract's `imu` entry (where the IMU sits), complete, or an error. Without the
+        entry only an explicit `imu_at_pelvis` reads the IMU as the pelvis's (identity frames,
+        no waist): on an H1-2, whose IMU is on the torso, that is wrong."""
+        imu = contract.get("imu")
+        if imu is None:
+            if not imu_at_pelvis:
+                raise DbhlError("the policy contract has no 'imu' entry (where the IMU sits "
+                                "relative to the pelvis): re-export the policy, or pass "
+                                "imu_at_pelvis (dbhl deploy --imu-at-pelvis) if the IMU "
+                                "readings are the pelvis's own")
+            self.B = self.S = np.eye(3)
+            self.axis, self.waist_id = np.array([0.0, 0.0, 1.0]), None
+            return
+        if imu_at_pelvis:
+            raise DbhlError("imu_at_pelvis (--imu-at-pelvis) is for a contract without an "
+                            "'imu' entry; this one says where its IMU sits")
+        missing = [k for k in IMU_KEYS if k not in imu]
+        if missing:
+            raise DbhlError(f"the policy contract's 'imu' entry lacks {', '.join(missing)}; "
+                            f"allowed: an entry with {', '.join(IMU_KEYS)}")
+        for key in ("torso_in_pelvis", "site_in_torso"):
+            quat = np.asarray(imu[key], dtype=np.float64)
+            if quat.shape != (4,) or not abs(np.linalg.norm(quat) - 1.0) < 1e-3:
+                raise DbhlError(f"the policy contract's imu.{key} {imu[key]} is not a unit "
+                                f"quaternion (w, x, y, z)")
+        self.B = quat_to_matrix(np.array(imu["torso_in_pelvis"], dtype=np.float64))
+        self.S = quat_to_matrix(np.array(imu["site_in_torso"], dtype=np.float64))
+        self.axis = np.asarray(imu["waist_axis"], dtype=np.float64)
+        if self.axis.shape != (3,) or not abs(np.linalg.norm(self.axis) - 1.0) < 1e-3:
+            raise DbhlError(f"the policy contract's imu.waist_axis {imu['waist_axis']} is not "
+                            f"a unit vector")
+        if imu["waist_joint"] not in motors:
+            raise DbhlError(f"the policy contract's imu.waist_joint {imu['waist_joint']!r} is "
+                            f"not one of its joints")
+        self.waist_id = motors.index(imu["waist_joint"])
 
     def reset(self, ids: np.ndarray | None = None) -> None:
         """Forget the history of robots `ids` (all if None); their next observation fills it."""

@@ -8,18 +8,23 @@ from typing import Any
 import numpy as np
 
 from dbhl.errors import DbhlError
-from dbhl.runtime.contract import load_policy
+from dbhl.runtime.contract import check_joints, load_policy
 from dbhl.runtime.observer import Observer
 
 
 class OnnxPolicy:
     """`policy.onnx` + `policy.json`: observations -> actions -> PD targets in motor order."""
 
-    def __init__(self, path: str | os.PathLike) -> None:
-        self.session, self.contract = load_policy(path)
+    def __init__(self, path: str | os.PathLike, *, unverified: bool = False,
+                 imu_at_pelvis: bool = False) -> None:
+        """`unverified`: accept an ONNX file without its contract's copy (load_policy);
+        `imu_at_pelvis`: a contract without an `imu` entry, its IMU read as the pelvis's
+        (Observer). Both are loud opt-ins for hand-made contracts."""
+        self.session, self.contract = load_policy(path, unverified=unverified)
+        self.imu_at_pelvis = imu_at_pelvis
         c = self.contract
         self.input_name = self.session.get_inputs()[0].name
-        motors = [j["name"] for j in c["joints"]]
+        motors = check_joints(c)
         self.motor_names = motors
         self.default = np.array([j["default_angle"] for j in c["joints"]])
         self.kp = np.array([j["kp"] for j in c["joints"]])
@@ -32,7 +37,7 @@ class OnnxPolicy:
         self.control_dt = float(c["control_dt"])
 
     def observer(self, num_envs: int = 1) -> Observer:
-        return Observer(self.contract, num_envs)
+        return Observer(self.contract, num_envs, imu_at_pelvis=self.imu_at_pelvis)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """(N, input_size) -> (N, num_actions) actions, clipped as the task clips them."""

@@ -20,6 +20,7 @@ from dbhl.errors import DbhlError
 from dbhl.robot.build import TORSO, TOUCH_SENSORS, default_joint_angles
 from dbhl.robot.config import RobotModelConfig
 from dbhl.robot.figures import load_figures
+from dbhl.runtime.contract import contract_conventions
 from dbhl.scene import build_scene, home_qpos
 from dbhl.sim import check_device, make_backend
 from dbhl.task import momentum
@@ -441,6 +442,7 @@ class DbhlEnv(VecEnv):
                          "max_yaw_rate": c.commands.max_yaw_rate},
             "observations": self.observations.layouts(),
             "imu": self._imu_frames(),
+            **contract_conventions(c),  # version, conventions (dbhl.runtime.contract)
             **({"clock": clock} if (clock := self._clock()) else {}),
         }
 

@@ -31,7 +31,7 @@ def angular_momentum_about_point(l_com: torch.Tensor, mass: torch.Tensor, p_com:
 def angular_momentum_about_base(l_com: torch.Tensor, mass: torch.Tensor, p_com: torch.Tensor,
                                 v_com: torch.Tensor, p_base: torch.Tensor,
                                 v_base: torch.Tensor) -> torch.Tensor:
-    """L_base of Eq. (9) (design.md): about the pelvis origin p_base, relative to its velocity
+    """L_base of the paper's Eq. (9): about the pelvis origin p_base, relative to its velocity
     v_base (world frame: the free joint's qvel[0:3]); link angular velocities stay world-frame."""
     return angular_momentum_about_point(l_com, mass, p_com, v_com, p_base, v_base)
 

@@ -4,7 +4,7 @@ and handed to the generic ObservationManager (observations.py) for noise, scale 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import torch
 from tensordict import TensorDict
@@ -14,7 +14,8 @@ from dbhl.task import zmp as zmp_lib
 from dbhl.task.state import RobotState
 
 if TYPE_CHECKING:
-    from dbhl.task.env import DbhlEnv
+    from dbhl.task.config import TaskConfig
+    from dbhl.task.randomization import Randomizer
 
 STATE_PRIVILEGED = ("base_lin_vel", "base_height", "foot_contact")
 # privileged term name -> Randomizer attribute holding its per-world values
@@ -24,10 +25,31 @@ _RANDOMIZER_ATTR = {"kp_scale": "kp_scale", "kd_scale": "kd_scale",
                     "rfi_scale": "rfi_scale"}
 
 
+class ObservedEnv(Protocol):
+    """What an observation set reads of the env (a `dbhl.task.env.DbhlEnv`)."""
+
+    cfg: TaskConfig
+    training: bool
+    num_envs: int
+    device: torch.device
+    dtype: torch.dtype
+    randomizer: Randomizer
+    obs_joints: tuple[str, ...]  # the joints observed, in observation order
+    action_joints: tuple[str, ...]
+    obs_ids: torch.Tensor  # the observed joints' motor indices
+    default_q: torch.Tensor  # (num_motors,)
+    actions: torch.Tensor  # (N, num_actions), the last action
+    command: torch.Tensor  # (N, 3)
+
+    def probe(self, s: RobotState) -> Any:
+        """The terrain around `s`: `base_ground` (N,) under the pelvis, `scan` (N, P)."""
+        ...
+
+
 class TaskObservations:
     """Groups `policy` (the actor's 279) and `critic` (actor + privileged + height field)."""
 
-    def __init__(self, env: DbhlEnv) -> None:
+    def __init__(self, env: ObservedEnv) -> None:
         self.env = env
         self.cfg = cfg = env.cfg.observations
         self.dr_terms = tuple(env.randomizer.cfg.privileged_terms)
@@ -84,10 +106,11 @@ class ObservationSet(Protocol):
 
 
 # observation set name -> builder; baselines register theirs here (see dbhl.task.urg)
-OBSERVATION_SETS: dict[str, Callable[[DbhlEnv], ObservationSet]] = {"dbhl": TaskObservations}
+OBSERVATION_SETS: dict[str, Callable[[ObservedEnv], ObservationSet]] = {
+    "dbhl": TaskObservations}
 
 
-def make_observations(name: str, env: DbhlEnv) -> ObservationSet:
+def make_observations(name: str, env: ObservedEnv) -> ObservationSet:
     from dbhl.errors import check_choice
 
     check_choice("observation set", name, tuple(OBSERVATION_SETS))

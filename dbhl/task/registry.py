@@ -8,8 +8,7 @@ from dataclasses import replace
 from dbhl.errors import check_choice
 from dbhl.robot.figures import load_figures
 from dbhl.task.config import TaskConfig
-
-LEG_KINDS = ("hip_yaw", "hip_pitch", "hip_roll", "knee", "ankle_pitch", "ankle_roll")
+from dbhl.task.legs import LEG_KINDS
 
 
 def dbhl() -> TaskConfig:

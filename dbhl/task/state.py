@@ -1,7 +1,8 @@
 """One read of the simulator per control step: the robot's state as float tensors.
 
 Everything the observations, rewards and terminations need comes from MuJoCo sensors and qpos/
-qvel through the backend (design.md), converted once to the task's dtype and device.
+qvel through the backend (so the same code runs on both backends), converted once to the
+task's dtype and device.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDict
@@ -35,14 +35,18 @@ from tensordict import TensorDict
 from dbhl.errors import DbhlError, check_choice
 from dbhl.robot.mirror import MirrorMap, controlled_mirror_map
 
-if TYPE_CHECKING:
-    from dbhl.task.observations import ObsGroup
-
 MIRROR_KINDS: tuple[str, ...] = ("joint", "joint_swap", "polar", "axial", "command", "scalar",
                                  "signed", "pair", "heightfield", "custom")
 PAIR_INNER_KINDS: tuple[str, ...] = ("scalar", "signed", "polar", "axial", "command")
 
 SignedPerm = tuple[tuple[int, ...], tuple[float, ...]]
+
+
+class LaidOutGroup(Protocol):
+    """What the mirror reads of an observation group (a `dbhl.task.observations.ObsGroup`):
+    its layout. Groups are hashable, so their mirrors are cached."""
+
+    def layout(self) -> list[dict[str, Any]]: ...
 
 
 def _vector3(dim: int, sign3: tuple[float, float, float], kind: str) -> SignedPerm:
@@ -175,7 +179,7 @@ class ObsMirror:
         return cls(*layout_mirror(layout))
 
     @classmethod
-    def from_group(cls, group: ObsGroup) -> ObsMirror:
+    def from_group(cls, group: LaidOutGroup) -> ObsMirror:
         return _group_mirror(group)
 
     def _tensors(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -194,11 +198,11 @@ class ObsMirror:
 
 
 @lru_cache(maxsize=64)
-def _group_mirror(group: ObsGroup) -> ObsMirror:
+def _group_mirror(group: LaidOutGroup) -> ObsMirror:
     return ObsMirror.from_layout(group.layout())
 
 
-def as_mirror(spec: ObsGroup | Sequence[Mapping[str, Any]] | ObsMirror) -> ObsMirror:
+def as_mirror(spec: LaidOutGroup | Sequence[Mapping[str, Any]] | ObsMirror) -> ObsMirror:
     """An ObsMirror from a group, its layout (e.g. read back from a policy contract) or itself."""
     if isinstance(spec, ObsMirror):
         return spec
@@ -207,7 +211,7 @@ def as_mirror(spec: ObsGroup | Sequence[Mapping[str, Any]] | ObsMirror) -> ObsMi
     return ObsMirror.from_layout(spec)  # type: ignore[arg-type]
 
 
-def mirror_observation(group: ObsGroup | Sequence[Mapping[str, Any]] | ObsMirror,
+def mirror_observation(group: LaidOutGroup | Sequence[Mapping[str, Any]] | ObsMirror,
                        obs: torch.Tensor) -> torch.Tensor:
     """G(obs) for (N, D) observations of one group (an ObsGroup, its layout, or an ObsMirror).
 
@@ -244,7 +248,7 @@ class SymmetryAugmentation:
     `env.symmetry_augmentation`.
     """
 
-    def __init__(self, groups: Mapping[str, ObsGroup | Sequence[Mapping[str, Any]] | ObsMirror],
+    def __init__(self, groups: Mapping[str, LaidOutGroup | Sequence[Mapping[str, Any]] | ObsMirror],
                  joint_map: MirrorMap | None = None) -> None:
         self.mirrors = {name: as_mirror(g) for name, g in groups.items()}
         self.joint_map = joint_map or controlled_mirror_map()

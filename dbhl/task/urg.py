@@ -1,6 +1,7 @@
 """The Unitree RL Gym (URG) baseline: a phase-based, legs-only H1-2 policy (paper Table I).
 
-What URG is, as design.md describes it ("Reference numbers"): the 12 leg joints are the action
+What URG is, as unitree_rl_gym's H1-2 config defines it (legged_gym/envs/h1_2/h1_2_config.py,
+h1_2_env.py): the 12 leg joints are the action
 (scale 0.25, torso and arms held at the default pose by their PD); a gait clock of period 0.8 s
 (left leg phase = (t mod T) / T, right leg offset by half a period, a leg in stance while its
 phase < 0.55); the actor sees 47 proprioceptive values with sin/cos of the phase, the critic
@@ -30,6 +31,7 @@ from dbhl.robot.figures import load_figures
 from dbhl.robot.mirror import MirrorMap, mirror_map
 from dbhl.task import observations as obs
 from dbhl.task.config import ControlConfig, RewardConfig, TaskConfig
+from dbhl.task.legs import leg_joints
 from dbhl.task.observe import OBSERVATION_SETS
 from dbhl.task.rewards import REWARD_TERMS, RewardContext, RewardFn
 from dbhl.task.state import RobotState
@@ -348,14 +350,6 @@ class UrgObservations:
 
 
 # ---------------------------------------------------------------- the task
-
-
-def leg_joints(robot: str = "h1_2") -> tuple[str, ...]:
-    """The 12 leg joints, in the figures' (and dbhl-no-upper's) order."""
-    from dbhl.task.registry import LEG_KINDS  # here: the registry imports this module
-
-    return tuple(j for j in load_figures(robot).controlled_joints
-                 if any(k in j for k in LEG_KINDS))
 
 
 def urg(*, actor_height_field: bool = False) -> TaskConfig:

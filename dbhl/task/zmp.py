@@ -1,6 +1,6 @@
 """Zero-moment line, support centre and the ZMP-distance reward (paper Sec. III-A, Eq. 3-7).
 
-Conventions (design.md, "Interpretations of the paper"): world frame, z up, g = (0, 0, -g).
+Conventions (dbhl's reading of the paper, docs/task.md): world frame, z up, g = (0, 0, -g).
 P is the robot's linear momentum, L its angular momentum about the WORLD ORIGIN. For a height z,
 Eq. (4)-(5) give the ZMP p(z) on the horizontal plane at z; the set {p(z)} is the zero-moment
 line (ZML). Proj_ZML(p_csp) is the ZML point at the height of the support centre p_csp, and the
@@ -126,7 +126,8 @@ def zmp_distance(force: torch.Tensor, torque: torch.Tensor, sole_pos: torch.Tens
                  eps: float = 1e-3) -> ZmpResult:
     """ZMP-distance of Eq. (7) from the ground wrench (see ground_wrench, wrench_from_momentum).
 
-    Proj_ZML(p_csp) is the ZML point at p_csp's height (design.md); `ground_z` (N,) or scalar
+    Proj_ZML(p_csp) is the ZML point at p_csp's height (the ZMP on the horizontal plane through
+    the support centre); `ground_z` (N,) or scalar
     adds the ZML point at that height (e.g. the terrain under the feet) as `zmp_ground`.
     No support (f_z < min_normal_force, or non-finite input): valid = False, distance = cap,
     zmp = p_csp (placeholder), so rewards see ~0 and never NaN. Valid distances are clipped to

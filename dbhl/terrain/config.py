@@ -117,9 +117,9 @@ class GridConfig:
     to the kind listed first). 10 columns at 0.3/0.3/0.3/0.1 give exactly 3/3/3/1.
 
     The default is one column per kind: tiles are deterministic, so two columns of one kind would
-    be the same geometry twice, and every static geom costs each world's collision and kinematics
-    (design.md). The mix then lives in `Terrain.column_weights`: the share of worlds each column
-    gets (proportion of its kind / its kind's column count), so 30/30/30/10 holds for any count.
+    be the same geometry twice, and every static geom costs each world's collision and kinematics.
+    The mix then lives in `Terrain.column_weights`: the share of worlds each column gets
+    (proportion of its kind / its kind's column count), so 30/30/30/10 holds for any count.
     """
 
     num_levels: int = 20

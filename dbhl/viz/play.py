@@ -7,12 +7,14 @@ offscreen: importing it imports mujoco, which fixes the GL backend.
 from __future__ import annotations
 
 import copy
+import json
 import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
+import numpy as np
 import torch
 
 from dbhl.errors import DbhlError, check_choice, check_range
@@ -52,6 +54,9 @@ class PlayResult:
     video: Path | None
 
 
+MIN_SPEED, MAX_SPEED = -1.0, 2.0  # m/s heading command, as dbhl eval's --speed
+
+
 # ---------------------------------------------------------------- input
 def validate(cfg: PlayConfig) -> None:
     """Every bad input as a one-line DbhlError, before anything is built."""
@@ -70,6 +75,10 @@ def validate(cfg: PlayConfig) -> None:
     check_range("--seconds", cfg.seconds, 0.0, math.inf, low_open=True)
     if cfg.worlds < 1:
         raise DbhlError(f"--worlds {cfg.worlds} is out of range; allowed: an integer >= 1")
+    if cfg.speed is not None and not (math.isfinite(cfg.speed) and
+                                      MIN_SPEED <= cfg.speed <= MAX_SPEED):
+        raise DbhlError(f"--speed {cfg.speed} is out of range; allowed: [{MIN_SPEED:g}, "
+                        f"{MAX_SPEED:g}] m/s (what dbhl eval accepts)")
     for name, size in (("--width", cfg.width), ("--height", cfg.height)):
         if not 16 <= size <= MAX_SIZE or size % 2:
             raise DbhlError(f"{name} {size} is out of range; allowed: an even integer in "
@@ -109,6 +118,43 @@ def copy_world(env, model: mujoco.MjModel, data: mujoco.MjData, world: int = 0) 
         data.qpos[:] = env.sim.qpos[world].detach().cpu().numpy()
         data.qvel[:] = env.sim.qvel[world].detach().cpu().numpy()
     mujoco.mj_forward(model, data)
+
+
+def check_contract(env, policy) -> None:
+    """An exported policy against the task it is played on, before a step: the check `dbhl
+    eval` makes of the robot model (the contract's joints and PD gains,
+    dbhl.runtime.gains.check_gains), then what play hands the policy straight from the task
+    (its `policy` observations): the control dt, the action and observed joints and each
+    observation term of the ONNX input."""
+    from dbhl.runtime.gains import check_gains
+
+    model = copy.copy(env.model)
+    check_gains(model, policy)  # joints vs the model's actuators; aligns the gains on the copy
+    task, c = env.cfg.name, policy.contract
+    if not (np.array_equal(model.actuator_gainprm, env.model.actuator_gainprm)
+            and np.array_equal(model.actuator_biasprm, env.model.actuator_biasprm)):
+        raise DbhlError(f"the policy contract's PD gains are not task {task!r}'s, which play "
+                        f"simulates (dbhl eval uses the contract's)")
+    if abs(float(c["control_dt"]) - env.dt) > 1e-9:
+        raise DbhlError(f"the policy contract's control_dt {c['control_dt']} is not task "
+                        f"{task!r}'s {env.dt}")
+    if list(c["actions"]["joints"]) != list(env.action_joints):
+        raise DbhlError(f"the policy contract's action joints are not task {task!r}'s")
+    own = json.loads(json.dumps(env.contract()))
+    if list(c.get("observed_joints", [])) != own["observed_joints"]:
+        raise DbhlError(f"the policy contract's observed joints are not task {task!r}'s")
+    if list(c["onnx"]["groups"]) != ["policy"]:
+        raise DbhlError(f"the policy reads the groups {c['onnx']['groups']}; play gives it "
+                        f"task {task!r}'s 'policy' observations only")
+    mine, theirs = c["observations"]["policy"], own["observations"]["policy"]
+    for a, b in zip(mine, theirs, strict=False):
+        if a != b:
+            raise DbhlError(f"the policy contract's observation term {a['name']!r} is not task "
+                            f"{task!r}'s {b['name']!r} (play feeds the task's observations to "
+                            f"the policy)")
+    if len(mine) != len(theirs):
+        raise DbhlError(f"the policy contract has {len(mine)} observation terms; task "
+                        f"{task!r} has {len(theirs)}")
 
 
 # ---------------------------------------------------------------- bookkeeping
@@ -174,11 +220,14 @@ def run_play(cfg: PlayConfig, policy: Policy | None = None) -> PlayResult:
     """Build the env, step it `cfg.seconds` with the policy (by default cfg.policy), show or
     record world 0. Ctrl-C ends early and still reports (and closes the video)."""
     validate(cfg)
+    onnx = None
     if policy is None and is_policy_path(cfg.policy):
         onnx = OnnxActor(cfg.policy)
         cfg = replace(cfg, task=onnx.task, speed=0.5 if cfg.speed is None else cfg.speed)
         policy = onnx
     env = build_env(cfg)
+    if onnx is not None:
+        check_contract(env, onnx.policy)
     policy = policy or make_policy(cfg.policy, env.num_actions, seed=cfg.seed)
     model = copy.copy(env.model)  # drawing copy: its offscreen buffer may be resized
     data = mujoco.MjData(model)

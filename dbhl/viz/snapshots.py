@@ -19,14 +19,13 @@ SNAPSHOT_TIMES = (0.1, 0.4, 0.8, 1.2, 1.8)  # s
 SIDE_VIEW = FollowView(distance=3.2, azimuth=180.0, elevation=-12.0)  # from the front
 
 
-def push_snapshots(policy, terrain, sim, at_s: float, delta_vy: float, path: str | Path, *,
+def push_snapshots(runner, push, path: str | Path, *,
                    times: tuple[float, ...] = SNAPSHOT_TIMES, width: int = 320,
                    height: int = 400) -> Path:
-    """One PNG of frames at `times`, from one world pushed by Δv_y at `at_s`."""
-    from dbhl.eval.rollout import SimToSim, single_push
+    """One PNG of frames at `times`, from world 0 of `runner` (a sim-to-sim runner of one world,
+    dbhl.eval.rollout.SimToSim) under `push` (e.g. dbhl.eval.rollout.single_push)."""
     from dbhl.task import zmp as zmp_lib
 
-    runner = SimToSim(policy, terrain, 1, timestep=sim.timestep, substeps=sim.substeps)
     model = runner.model
     data = mujoco.MjData(model)
     renderer = make_renderer(model, width, height)
@@ -56,7 +55,7 @@ def push_snapshots(policy, terrain, sim, at_s: float, delta_vy: float, path: str
         follow(cam, data.xpos[pelvis], SIDE_VIEW)
         frames.append(render_frame(renderer, data, cam, markers))
 
-    runner.run(max(times) + 0.05, 0.3, push=single_push(1, at_s, delta_vy), on_step=capture)
+    runner.run(max(times) + 0.05, 0.3, push=push, on_step=capture)
     renderer.close()
     _save_strip(frames, [f"t = {t:.1f} s" for t in sorted(times)[:len(frames)]], path)
     return Path(path)

@@ -1,0 +1,166 @@
+"""A training lineage: one run grown by resuming, and its record `LINEAGE.json`.
+
+The run directory keeps its own `segments.json` (one entry per start or resume: iterations, env
+steps, wall minutes, throughput, the host's load and CPU steal, the code's commit;
+`dbhl.learner.segments`). `update_lineage` copies those entries into the record and evaluates
+the run's exported policy (the state at the end of the newest segment) with the same suite each
+time:
+
+    walk       the training sim, open ground and the 1.0 m flat path, 0.5 m/s, pushes off
+    walk_10ms  the same with a 10 ms observation-to-action latency and ±0.02 rad start noise
+    stand      open ground at a zero command, 25 s (falls are what counts)
+    narrow     the paper's sim-to-sim, flat 0.35 m with the paper's pushes       } once walk
+    narrow_30  the paper's sim-to-sim, flat 0.30 m with the paper's pushes       } passes
+    realworld  the real-world track (paper Fig. 8's course)                      }
+    table1     the nine Table I settings (with `full=True`)
+
+and stores each setting's success rate, MXD and falls with the segment. `milestones` says which
+of "walks" and "narrow" a segment's evaluation reached.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from dbhl.errors import DbhlError
+from dbhl.eval.settings import EvalConfig, PushConfig
+from dbhl.files import write_json
+from dbhl.learner.segments import read_segments
+
+LINEAGE_FILE = "LINEAGE.json"
+NO_PUSH = PushConfig(max_velocity=0.0)
+WALK_BAR = 0.9  # milestone "walks": success on open ground and the 1.0 m path at 0.3 and 0.5 m/s
+NARROW_BARS = {"narrow": 0.9, "narrow_30": 0.8, "realworld": 0.8}  # milestone "narrow"
+
+
+def suite(episodes: int | None = None, *, full: bool = False, walks: bool = True
+          ) -> dict[str, tuple[EvalConfig, str | None]]:
+    """name -> (EvalConfig, named track or None)."""
+    def ep(n: int) -> int:
+        return n if episodes is None else episodes
+
+    walk = EvalConfig(terrains=("planar", "flat"), widths=(1.0,), sim="train", push=NO_PUSH,
+                      episodes=ep(20))
+    out: dict[str, tuple[EvalConfig, str | None]] = {
+        "walk": (walk, None),
+        "walk_0.3": (replace(walk, speed=0.3), None),
+        "walk_10ms": (replace(walk, latency_ms=10.0, start_noise=0.02), None),
+        "stand": (EvalConfig(terrains=("planar",), widths=(1.0,), sim="train", push=NO_PUSH,
+                             speed=0.0, duration_s=25.0, episodes=ep(10)), None),
+    }
+    if walks:
+        out["narrow"] = (EvalConfig(terrains=("flat",), widths=(0.35,), episodes=ep(100)), None)
+        out["narrow_30"] = (EvalConfig(terrains=("flat",), widths=(0.30,), episodes=ep(100)),
+                            None)
+        out["realworld"] = (EvalConfig(episodes=ep(20)), "realworld")
+    if full:
+        out["table1"] = (EvalConfig(episodes=ep(100)), None)
+        out["table1_10ms"] = (EvalConfig(episodes=ep(100), latency_ms=10.0, start_noise=0.02),
+                              None)
+    return out
+
+
+def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *,
+                   full: bool = False, log=print) -> dict[str, Any]:
+    from dbhl.eval.evaluate import evaluate
+
+    results: dict[str, Any] = {}
+    first = suite(episodes, full=False, walks=False)
+    for name, (cfg, track) in first.items():
+        results[name] = _metrics(evaluate(policy_dir, cfg, track=track, progress=False))
+        log(f"  {name}: {_short(results[name])}")
+    if walks(results):
+        for name, (cfg, track) in suite(episodes, full=full).items():
+            if name in results:
+                continue
+            results[name] = _metrics(evaluate(policy_dir, cfg, track=track, progress=False))
+            log(f"  {name}: {_short(results[name])}")
+    return results
+
+
+def _metrics(report: dict) -> dict[str, Any]:
+    out = {"sim": report["sim"], "settings": {}}
+    for terrain, by_width in report["results"].items():
+        for width, m in by_width.items():
+            out["settings"][f"{terrain}_{width}"] = {
+                k: m[k] for k in ("success_rate", "mxd", "falls", "episodes") if k in m}
+    return out
+
+
+def _short(metrics: dict) -> str:
+    return ", ".join(f"{k} {v['success_rate']:.2f} (MXD {v['mxd']:.2f}, falls {v.get('falls')})"
+                     for k, v in metrics["settings"].items())
+
+
+def walks(results: dict[str, Any]) -> bool:
+    """Milestone 1: >= 0.9 on open ground and the 1.0 m path at 0.5 and 0.3 m/s; no fall
+    standing at a zero command."""
+    for name in ("walk", "walk_0.3"):
+        if name not in results or any(m["success_rate"] < WALK_BAR
+                                      for m in results[name]["settings"].values()):
+            return False
+    stand = results.get("stand", {}).get("settings", {})
+    return bool(stand) and all(m.get("falls", 1) == 0 for m in stand.values())
+
+
+def narrow(results: dict[str, Any]) -> bool:
+    """Milestone 2: flat 0.35 m with pushes >= 0.9, flat 0.30 m >= 0.8, real-world track >= 0.8."""
+    for name, bar in NARROW_BARS.items():
+        if name not in results or any(m["success_rate"] < bar
+                                      for m in results[name]["settings"].values()):
+            return False
+    return True
+
+
+def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | None = None, *,
+                   evaluate: bool = True, episodes: int | None = None, full: bool = False,
+                   notes: str | None = None, log=print) -> dict[str, Any]:
+    run_dir = Path(run_dir)
+    record_path = Path(record_path) if record_path else run_dir / LINEAGE_FILE
+    if not (run_dir / "run.json").is_file():
+        raise DbhlError(f"{str(run_dir)!r} is not a dbhl run directory (no run.json)")
+    record = _read(record_path)
+    known = {(s["start_iteration"], s["end_iteration"]) for s in record["segments"]}
+    for seg in read_segments(run_dir):
+        if (seg["start_iteration"], seg["end_iteration"]) not in known:
+            record["segments"].append(dict(seg))
+    record["segments"].sort(key=lambda s: s["start_iteration"])
+    if not record["segments"]:
+        raise DbhlError(f"{str(run_dir)!r} has no segments.json entries yet (train it first)")
+    last = record["segments"][-1]
+    if notes:
+        last["notes"] = notes
+    if evaluate and "eval" not in last:
+        policy = json.loads((run_dir / "policy.json").read_text())
+        it = policy.get("source", {}).get("iteration")
+        if it != last["end_iteration"]:
+            raise DbhlError(f"{run_dir / 'policy.json'} is iteration {it}, the newest segment "
+                            f"ends at {last['end_iteration']}: export it first")
+        log(f"evaluating iteration {it} ({last['end_env_steps']:,} env steps)")
+        last["eval"] = evaluate_suite(run_dir, episodes, full=full, log=log)
+        last["milestones"] = {"walks": walks(last["eval"]), "narrow": narrow(last["eval"])}
+    record["env_steps"] = last["end_env_steps"]
+    record["iterations"] = last["end_iteration"]
+    write_json(record_path, record)
+    # the whole lineage's curves travel with it as train_log.csv (events stay local)
+    from dbhl.learner.curves import plot_curves, write_log_csv
+
+    write_log_csv(run_dir)
+    plot_curves(run_dir, run_dir / "curves.png")
+    return record
+
+
+def _read(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        return {"format": "dbhl-lineage/1", "segments": []}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise DbhlError(f"{path} is not valid JSON ({err.msg})") from err
+    if not isinstance(data, dict) or not isinstance(data.get("segments"), list):
+        raise DbhlError(f"{path} is not a lineage record (needs a 'segments' list)")
+    return data

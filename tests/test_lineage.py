@@ -1,0 +1,85 @@
+"""A training lineage: segments recorded by the runner, the record and its fixed evaluation."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dbhl.errors import DbhlError
+from dbhl.experiments.lineage import narrow, update_lineage, walks
+from dbhl.learner.run import TrainingRun, TrainSettings
+from dbhl.learner.segments import read_segments
+
+LEARNER = {"num_steps_per_env": "4", "actor.hidden_dims": "16", "critic.hidden_dims": "16",
+           "algorithm.num_learning_epochs": "1", "algorithm.num_mini_batches": "1"}
+
+
+def _settings(iterations: int) -> TrainSettings:
+    return TrainSettings(num_envs=4, max_iterations=iterations,
+                         env_overrides={"track": "flat_0.35",  # episodes end: Episode_* tags
+                                        "terminations.episode_length_s": "0.1"},
+                         learner_overrides=LEARNER)
+
+
+def test_segments_then_record_then_resume(tmp_path):
+    run_dir = tmp_path / "run"
+    TrainingRun.start(_settings(2), run_dir).train(progress=False)
+    seg = read_segments(run_dir)
+    assert [(s["start_iteration"], s["end_iteration"], s["env_steps"]) for s in seg] == \
+        [(0, 2, 32)]
+    assert seg[0]["stopped_by"] == "iterations" and seg[0]["env_steps_per_s"] > 0
+    assert seg[0]["code"] and seg[0]["host"]["cpus"] >= 1
+
+    said: list[str] = []
+    record = update_lineage(run_dir, episodes=1, log=said.append)
+    last = record["segments"][-1]
+    assert {"walk", "walk_0.3", "walk_10ms", "stand"} <= set(last["eval"])
+    assert last["eval"]["walk_10ms"]["sim"]["name"] == "train"
+    assert last["milestones"] == {"walks": False, "narrow": False}  # 2 iterations: no walker
+    assert "narrow" not in last["eval"]  # the narrow settings wait until it walks
+    assert json.loads((run_dir / "LINEAGE.json").read_text()) == record
+
+    # again: nothing new to evaluate, nothing duplicated
+    said.clear()
+    again = update_lineage(run_dir, episodes=1, log=said.append)
+    assert again == record and said == []
+
+    # a resumed segment is appended; its policy must be exported before it is evaluated
+    TrainingRun.resume(run_dir, max_iterations=3).train(progress=False, export=False)
+    with pytest.raises(DbhlError, match="export it first"):
+        update_lineage(run_dir, episodes=1, log=said.append)
+    TrainingRun.resume(run_dir, max_iterations=4).train(progress=False)
+    record = update_lineage(run_dir, episodes=1, log=said.append, notes="second")
+    assert [(s["start_iteration"], s["end_iteration"]) for s in record["segments"]] == \
+        [(0, 2), (2, 3), (3, 4)]
+    assert record["env_steps"] == 64 and record["segments"][-1]["notes"] == "second"
+    assert "eval" in record["segments"][-1] and "eval" not in record["segments"][1]
+
+    # the curves of every segment survive without the events (a fresh clone of the lineage)
+    log = (run_dir / "train_log.csv").read_text().splitlines()
+    assert log[0].startswith("iteration,env_steps,") and "Episode_Termination/tilt" in log[0]
+    assert [int(r.split(",")[0]) for r in log[1:]] == [0, 1, 2, 3]
+    assert (run_dir / "curves.png").stat().st_size > 0
+    for events in run_dir.glob("events.out.tfevents.*"):
+        events.unlink()
+    TrainingRun.resume(run_dir, max_iterations=5).train(progress=False)
+    update_lineage(run_dir, evaluate=False)
+    log = (run_dir / "train_log.csv").read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in log[1:]] == [0, 1, 2, 3, 4]
+
+
+def test_milestones_from_results():
+    def res(sr, falls=0):
+        return {"settings": {"x_1.00": {"success_rate": sr, "mxd": 4.0, "falls": falls}}}
+    good = {"walk": res(0.95), "walk_0.3": res(0.9), "stand": res(1.0)}
+    assert walks(good)
+    assert not walks({**good, "walk_0.3": res(0.85)})
+    assert not walks({**good, "stand": res(1.0, falls=1)})
+    assert narrow({"narrow": res(0.9), "narrow_30": res(0.8), "realworld": res(0.8)})
+    assert not narrow({"narrow": res(0.9), "narrow_30": res(0.79), "realworld": res(0.8)})
+
+
+def test_not_a_run(tmp_path):
+    with pytest.raises(DbhlError, match="not a dbhl run directory"):
+        update_lineage(tmp_path)

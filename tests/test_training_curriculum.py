@@ -1,0 +1,154 @@
+"""The levers that make the `dbhl` task learn to walk: the training curriculum (penalties, hard
+randomization rows, commands), the termination penalty and the single-stance air-time term."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from dbhl.errors import DbhlError
+from dbhl.learner.runner import VectorOnPolicyRunner
+from dbhl.task.config import RewardConfig
+from dbhl.task.curriculum import TrainingCurriculum, TrainingCurriculumConfig
+from dbhl.task.env import DbhlEnv
+from dbhl.task.registry import make_task_config
+from dbhl.task.rewards import feet_air_time
+
+
+def _env(n=8, training=True, **kw) -> DbhlEnv:
+    return DbhlEnv(make_task_config("dbhl", num_envs=n, seed=1, **kw), training=training)
+
+
+def test_level_follows_the_length_of_ended_episodes():
+    cur = TrainingCurriculum(TrainingCurriculumConfig(step=0.1, update_every=2), 100)
+    assert cur.level == 0.0
+    cur.episodes_ended(90 + 70, 2)  # mean 0.8 of the episode > 0.6
+    assert not cur.step() and cur.step() and cur.level == pytest.approx(0.1)
+    for _ in range(30):
+        cur.episodes_ended(100, 1)
+        cur.step(), cur.step()
+    assert cur.level == 1.0  # bounded
+    cur.episodes_ended(10, 1)  # 0.1 < 0.4: down
+    cur.step(), cur.step()
+    assert cur.level == pytest.approx(0.9)
+    cur.episodes_ended(50, 1)  # between the thresholds: stays
+    cur.step(), cur.step()
+    assert cur.level == pytest.approx(0.9)
+    cur.step(), cur.step()  # no episode ended: no update
+    assert cur.level == pytest.approx(0.9)
+    off = TrainingCurriculum(TrainingCurriculumConfig(enabled=False), 100)
+    assert off.level == 1.0 and not off.step()
+    with pytest.raises(DbhlError, match="lower_below"):
+        TrainingCurriculumConfig(raise_above=0.3, lower_below=0.5)
+
+
+def test_level_zero_scales_penalties_randomization_and_commands():
+    env = _env()
+    assert env.curriculum.level == 0.0
+    names = env.reward_names
+    base = env.base_reward_weights
+    for i, k in enumerate(names):
+        scaled = k in env.cfg.training_curriculum.penalty_terms
+        factor = 0.1 if scaled else 1.0
+        assert env.reward_weights[i] == pytest.approx(float(base[i]) * factor), k
+    assert env.command_ranges == ((0.0, 1.0), (0.0, 0.0))
+    env._reset(torch.arange(env.num_envs))
+    assert (env.command[:, 0] >= 0).all() and (env.command[:, 1] == 0).all()
+    r = env.randomizer
+    assert (r.com_offset == 0).all() and (r.load_mass == 0).all() and (r.rfi_scale == 0).all()
+    assert torch.allclose(r.friction, torch.ones_like(r.friction))
+    # the rows not in the curriculum stay at Table II: PD gains differ from nominal
+    assert (r.kp_scale_all != 1).any()
+    qvel = env.sim.qvel.clone()
+    r.pushes.push(torch.arange(env.num_envs))
+    assert torch.equal(env.sim.qvel, qvel)  # a push at strength 0 does not move anything
+
+    env.restore_training_level(1.0)
+    torch.testing.assert_close(env.reward_weights, base)
+    assert env.command_ranges == (env.cfg.commands.vx, env.cfg.commands.vy)
+    env._reset(torch.arange(env.num_envs))
+    assert (r.com_offset != 0).any() and (r.friction != 1).any() and (r.rfi_scale > 0).all()
+    r.pushes.push(torch.arange(env.num_envs))
+    assert not torch.equal(env.sim.qvel, qvel)
+
+
+def test_evaluation_env_and_disabled_curriculum_run_the_paper_task():
+    for env in (_env(training=False), _env(training_curriculum=TrainingCurriculumConfig(
+            enabled=False))):
+        assert env.curriculum.level == 1.0
+        torch.testing.assert_close(env.reward_weights, env.base_reward_weights)
+        assert env.randomizer.strength == 1.0
+
+
+def test_training_level_survives_a_checkpoint(tmp_path):
+    from dbhl.learner.config import cpu_learner_config
+
+    env = _env(n=4)
+    cfg = replace(cpu_learner_config(), num_steps_per_env=2).to_rsl_rl()
+    runner = VectorOnPolicyRunner(env, cfg, log_dir=str(tmp_path))
+    env.restore_training_level(0.37)
+    runner.save(str(tmp_path / "m.pt"))
+    env2 = _env(n=4)
+    runner2 = VectorOnPolicyRunner(env2, cfg, log_dir=None)
+    runner2.load(str(tmp_path / "m.pt"))
+    assert env2.curriculum.level == pytest.approx(0.37)
+    assert env2.reward_weights[env2._penalty_cols[0]] == pytest.approx(
+        float(env2.base_reward_weights[env2._penalty_cols[0]]) * (0.1 + 0.9 * 0.37))
+
+
+def test_termination_penalty_is_paid_once_on_a_fall_never_on_a_time_out():
+    env = _env(n=8, track="flat_0.35")
+    col = env.reward_names.index("termination")
+    weight = -200.0 * env.dt
+    falls = time_outs = 0
+    env.episode_length_buf[:4] = env.max_episode_length - 1  # worlds 0-3 time out now
+    for _ in range(150):  # default-pose targets: the robot falls within ~1-2 s
+        _, _, dones, ex = env.step(torch.zeros(8, env.num_actions))
+        term = ex["reward_terms"][:, col]
+        fell = dones.bool() & ~ex["time_outs"].bool()
+        torch.testing.assert_close(term, torch.where(fell, weight, 0.0))
+        falls += int(fell.sum())
+        time_outs += int(ex["time_outs"].sum())
+    assert falls >= 4 and time_outs >= 4
+
+
+def _ctx(contact, contact_time, air_now, command=(0.5, 0.0, 0.0)):
+    from types import SimpleNamespace
+
+    n = len(contact)
+    return SimpleNamespace(cfg=RewardConfig(), contact=torch.tensor(contact),
+                           contact_time=torch.tensor(contact_time),
+                           air_time_now=torch.tensor(air_now),
+                           command=torch.tensor([command] * n),
+                           air_time=torch.zeros(n, 2), first_contact=torch.zeros(n, 2).bool())
+
+
+def test_single_stance_air_time_by_hand():
+    ctx = _ctx(contact=[[True, False], [True, False], [True, True], [False, False]],
+               contact_time=[[0.3, 0.0], [0.9, 0.0], [1.0, 1.0], [0.0, 0.0]],
+               air_now=[[0.0, 0.1], [0.0, 0.6], [0.0, 0.0], [0.2, 0.2]])
+    # min(stance 0.3, swing 0.1) = 0.1; min(0.9, 0.6) clipped at 0.4; double / no support: 0
+    torch.testing.assert_close(feet_air_time(ctx), torch.tensor([0.1, 0.4, 0.0, 0.0]))
+    standing = _ctx([[True, False]], [[0.3, 0.0]], [[0.0, 0.1]], command=(0.05, 0.0, 0.0))
+    assert float(feet_air_time(standing)[0]) == 0.0  # asked to stand: no stepping reward
+    # legged_gym's form, for comparison: a 0.1 s step at touch-down is penalized
+    legacy = _ctx([[True, False]], [[0.0, 0.0]], [[0.0, 0.0]])
+    legacy.cfg = replace(RewardConfig(), air_time_mode="touchdown")
+    legacy.air_time = torch.tensor([[0.1, 0.0]])
+    legacy.first_contact = torch.tensor([[True, False]])
+    assert float(feet_air_time(legacy)[0]) == pytest.approx(0.1 - 0.4)
+    with pytest.raises(DbhlError, match="air_time_mode"):
+        RewardConfig(air_time_mode="phase")
+
+
+def test_air_time_phases_are_tracked_by_the_env():
+    env = _env(n=4, track="flat_0.35")
+    for _ in range(5):
+        env.step(torch.zeros(4, env.num_actions))
+    ctx = env._reward_context(env.state)
+    # every sole is on the ground or in the air, never both timers running
+    assert ((ctx.contact_time > 0) ^ (ctx.air_time_now > 0) | (
+        (ctx.contact_time == 0) & (ctx.air_time_now == 0))).all()
+    assert (ctx.contact_time[ctx.contact] > 0).all()
