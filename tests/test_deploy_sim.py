@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dbhl.cli.demo import SHIPPED
+from dbhl.cli.demo import PREVIOUS, SHIPPED
 from dbhl.deploy.controller import Controller, DeployConfig, Phase
 from dbhl.deploy.messages import LowCmd, MotorCmd, parse_remote
 from dbhl.deploy.remote_script import RemoteScript, parse_script
@@ -117,14 +117,13 @@ def test_remote_script():
         SimRobot(SimRobotConfig(track="moon"))
 
 
-def test_the_controller_stands_the_simulated_robot_in_lockstep():
+def test_the_controller_walks_the_simulated_robot_in_lockstep():
     """The safety sequence on the simulated robot, commands applied as they are computed: in the
-    air through zero torque and the move, then released at A; the shipped policy (which
-    balances but does not walk: docs/results.md) keeps it up for 10 s. Its ankle-pitch
-    targets lie up to ~0.36 rad past the range, so it runs with a 0.3 rad range margin (with
-    the default 0.03 it falls after ~7.5 s, with 0.1 after ~9.4 s)."""
+    air through zero torque and the move, then released at A, the left stick forward (0.5 m/s)
+    at 3.5 s; the shipped policy walks it for 10 s on planar ground with the default range
+    margin, without a fall, at least 1 m forward (docs/results.md)."""
     robot = SimRobot(SimRobotConfig(script="0.5:start 3:A 3:release 3.5:ly=1.0"))
-    ctl = Controller(OnnxPolicy(SHIPPED), DeployConfig(range_margin=0.3))
+    ctl = Controller(OnnxPolicy(SHIPPED), DeployConfig())
     phases, t = [], 0.0
     per_cycle = round(ctl.policy.control_dt / robot.period)
     for k in range(round(13.5 / robot.period)):
@@ -141,3 +140,23 @@ def test_the_controller_stands_the_simulated_robot_in_lockstep():
     assert s.crc_failures == 0 and s.released_sim_s is not None
     assert not s.fell and s.walk_time_s >= 10.0
     assert s.min_pelvis_height_after_release > 0.8
+    assert s.x_displacement >= 1.0, s.x_displacement
+
+
+def test_the_former_policy_stands_the_simulated_robot_with_a_wide_range_margin():
+    """The former shipped policy (balances, does not walk) keeps the robot up for 10 s; its
+    ankle-pitch targets lie up to ~0.36 rad past the range, so it needs a 0.3 rad range margin
+    (with the default 0.03 it falls after ~7.5 s)."""
+    robot = SimRobot(SimRobotConfig(script="0.5:start 3:A 3:release 3.5:ly=1.0"))
+    ctl = Controller(OnnxPolicy(PREVIOUS), DeployConfig(range_margin=0.3))
+    t = 0.0
+    per_cycle = round(ctl.policy.control_dt / robot.period)
+    for k in range(round(13.5 / robot.period)):
+        if k % per_cycle == 0:
+            cmd = ctl.cycle(robot.state(), t)
+            cmd.pack()
+            robot.apply(cmd)
+        robot.advance()
+        t += robot.period
+    assert ctl.phase is Phase.POLICY and not robot.stats.fell
+    assert robot.stats.walk_time_s >= 10.0

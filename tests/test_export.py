@@ -91,18 +91,26 @@ def test_mismatched_or_missing_contracts_are_clear_errors(trained, tmp_path):
         load_policy(tmp_path)
 
 
-def test_the_shipped_policy_loads_and_matches_the_current_task():
+@pytest.mark.parametrize("which", ["SHIPPED", "PREVIOUS"])
+def test_the_shipped_policies_load_and_match_the_current_task(which):
     """`make demo` runs the shipped policy: its contract must still be this code's task."""
-    from dbhl.cli.demo import SHIPPED
+    from dbhl.cli import demo
     from dbhl.task.env import DbhlEnv
     from dbhl.task.registry import make_task_config
 
-    session, contract = load_policy(SHIPPED)
+    shipped = getattr(demo, which)
+    session, contract = load_policy(shipped)
     env = DbhlEnv(make_task_config(contract["task"], num_envs=1, track="flat_0.35"))
     assert contract["observations"]["policy"] == json.loads(json.dumps(
         env.observations.layouts()["policy"]))
     assert contract["actions"]["joints"] == list(env.action_joints)
-    assert contract["source"]["iteration"] == 378 and contract["source"]["env_steps"] > 4e6
+    if which == "PREVIOUS":
+        assert contract["source"]["iteration"] == 378 and contract["source"]["env_steps"] > 4e6
+    else:  # the lineage's: its record names the same iteration
+        record = json.loads((Path(dbhl.__file__).parents[1] / "lineage" / "dbhl" /
+                             "LINEAGE.json").read_text())
+        assert contract["source"]["iteration"] == record["iterations"]
+        assert contract["source"]["env_steps"] == record["env_steps"]
     obs = env.get_observations()["policy"].numpy()
     assert np.isfinite(session.run(None, {"obs": obs})[0]).all()
 
@@ -123,7 +131,7 @@ def test_nothing_shipped_holds_a_path_of_the_machine_it_was_made_on():
 
 
 def test_the_shipped_folder_plots_from_its_training_log(tmp_path):
-    from dbhl.cli.demo import SHIPPED
+    from dbhl.cli.demo import PREVIOUS as SHIPPED
 
     assert main(["plot", str(SHIPPED), "--out", str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").stat().st_size > 10_000
@@ -132,7 +140,7 @@ def test_the_shipped_folder_plots_from_its_training_log(tmp_path):
 def test_resuming_the_shipped_folder_says_which_keys_it_filled(tmp_path, capsys):
     """Its config.json predates keys the task has now: they are filled as the code behaved
     then (and said), the Warp-only ones silently; the checkpoint loads into the same networks."""
-    from dbhl.cli.demo import SHIPPED
+    from dbhl.cli.demo import PREVIOUS as SHIPPED
 
     copy = tmp_path / "dbhl-cpu"
     shutil.copytree(SHIPPED, copy)
@@ -202,15 +210,16 @@ def test_the_demo_report_names_policies_without_machine_paths(tmp_path, monkeypa
     assert main(["demo", "--episodes", "1", "--no-video", "--out", str(out)]) == 0
     machine = str(Path(dbhl.__file__).resolve().parents[1])
     report = (out / "README.md").read_text()
-    assert "`dbhl/assets/policies/dbhl-cpu`" in report and machine not in report
+    assert "`dbhl/assets/policies/dbhl`" in report and machine not in report
     for track in ("realworld", "flat_0.35"):
         text = (out / "eval" / track / "eval.json").read_text()
-        assert json.loads(text)["policy"] == "dbhl/assets/policies/dbhl-cpu"
+        assert json.loads(text)["policy"] == "dbhl/assets/policies/dbhl"
         assert machine not in text
 
 
 def test_shown_path_is_relative_to_the_package_or_the_report(tmp_path):
-    from dbhl.cli.demo import SHIPPED, shown_path
+    from dbhl.cli.demo import PREVIOUS as SHIPPED
+    from dbhl.cli.demo import shown_path
 
     assert shown_path(SHIPPED, tmp_path) == "dbhl/assets/policies/dbhl-cpu"
     assert shown_path(tmp_path / "train", tmp_path) == "train"

@@ -6,6 +6,7 @@ import pytest
 
 from dbhl.errors import DbhlError
 from dbhl.overrides import apply_overrides, parse_overrides
+from dbhl.task.config import DEFAULT_WEIGHTS
 from dbhl.task.registry import make_task_config
 
 
@@ -18,7 +19,7 @@ def test_overrides_reach_nested_fields_and_dicts():
     assert new.randomization.action_noise.sigma == 0.1
     assert new.randomization.push.enabled is False
     assert new.commands.vx == (-0.2, 0.8) and new.num_envs == 7
-    assert cfg.rewards.weights["zmp"] == 1.0  # the original is untouched
+    assert cfg.rewards.weights["zmp"] == DEFAULT_WEIGHTS["zmp"] != 2.5  # the original is untouched
 
 
 @pytest.mark.parametrize(("item", "needle"), [

@@ -1,1 +1,2 @@
-"""Files shipped with dbhl: the trained policy of docs/results.md (policies/dbhl-cpu)."""
+"""Files shipped with dbhl: the trained policy of docs/results.md (policies/dbhl, from the
+training lineage in lineage/dbhl) and the former one (policies/dbhl-cpu, with its checkpoint)."""

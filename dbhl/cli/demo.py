@@ -16,8 +16,11 @@ from dbhl.errors import DbhlError
 from dbhl.files import check_writable_dir, save_figure
 
 PACKAGE = Path(__file__).resolve().parents[1]
-SHIPPED = PACKAGE / "assets" / "policies" / "dbhl-cpu"
+SHIPPED = PACKAGE / "assets" / "policies" / "dbhl"  # the lineage's policy (docs/results.md)
+PREVIOUS = PACKAGE / "assets" / "policies" / "dbhl-cpu"  # the former one, with its checkpoint
 DEMO_TRACKS = ("realworld", "flat_0.35")
+VIDEO_SPEED = 0.5  # m/s: the command the shipped policy walks at (docs/results.md)
+RESULTS_FILE = "RESULTS.json"  # beside a shipped policy: its milestones, from its lineage
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +61,7 @@ def demo(args: argparse.Namespace) -> int:
         lines += [f"Trained: task `{contract.get('task')}`, {src.get('iteration', '?')} PPO "
                   f"iterations, {src.get('env_steps', 0):,} env steps "
                   f"(run `{src.get('run', '?')}`).", ""]
+    lines += _milestones(Path(policy))
     lines += ["## Sim-to-sim (native MuJoCo, dt 0.002 x 10, 25 s at a 0.3 m/s heading command)",
               "", "| track | episodes | success (x >= 4 m) | MXD (m) | falls |", "|---|---:|---:|"
               "---:|---:|"]
@@ -88,6 +92,18 @@ def demo(args: argparse.Namespace) -> int:
     print("\n".join(lines[:20]))
     print(f"\ndemo report: {out / 'README.md'}")
     return 0
+
+
+def _milestones(policy: Path) -> list[str]:
+    """What the policy has reached, from the RESULTS.json shipped beside it (if any)."""
+    path = policy / RESULTS_FILE
+    if not path.is_file():
+        return []
+    results = json.loads(path.read_text())
+    lines = ["## Milestones (docs/results.md)", ""]
+    for name, m in results.get("milestones", {}).items():
+        lines.append(f"- **{name}**: {'reached' if m['reached'] else 'not yet'} — {m['detail']}")
+    return lines + [""]
 
 
 def shown_path(policy: str | Path, out: Path) -> str:
@@ -158,11 +174,11 @@ def _video(policy: str, out: Path) -> list[str]:
     path = out / "realworld.mp4"
     try:
         res = run_play(PlayConfig(policy=policy, track="realworld", video=str(path),
-                                  seconds=12.0, speed=0.3))
+                                  seconds=12.0, speed=VIDEO_SPEED))
     except Error as err:  # no offscreen GL on this machine: the report says so
         return [f"(no video: {err})", ""]
     return [f"Video: [`realworld.mp4`](realworld.mp4) — world 0 on the real-world track at "
-            f"0.3 m/s in the training simulator, {res.seconds:.0f} s, walked "
+            f"{VIDEO_SPEED:g} m/s in the training simulator, {res.seconds:.0f} s, walked "
             f"{res.distance_x:+.2f} m, {res.falls} falls (ZMP overlay: p_csp green, ZMP red, "
             "ZML yellow).", ""]
 

@@ -36,6 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "learner.algorithm.entropy_coef=0.005' (default: the task's defaults)")
     w.add_argument("--env-steps", type=float, default=20e6, help="budget per arm and seed")
     w.add_argument("--eval-every", type=float, default=2e6, help="env steps between evaluations")
+    w.add_argument("--first-seed", type=int, default=0, help="seeds first .. first + --seeds - 1")
     x.set_defaults(func=experiment)
 
     li = sub.add_parser(
@@ -52,6 +53,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     li.add_argument("--full", action="store_true", help="also the nine Table I settings")
     li.add_argument("--no-eval", action="store_true", help="only copy the segments")
     li.add_argument("--notes", default=None, help="a note stored with the newest segment")
+    li.add_argument("--policy", default=None,
+                    help="the export to evaluate (default: RUN's own policy.json); it must be "
+                    "the newest segment's last iteration")
     li.set_defaults(func=lineage)
 
 
@@ -103,7 +107,8 @@ def walk(args: argparse.Namespace) -> int:
                          num_envs=4, episodes=1, duration_s=1.0,
                          base_learner_overrides=dict(QUICK_LEARNER))
     else:
-        cfg = WalkConfig(out=out, arms=arms, seeds=args.seeds, env_steps=args.env_steps,
+        cfg = WalkConfig(out=out, arms=arms, seeds=args.seeds, first_seed=args.first_seed,
+                         env_steps=args.env_steps,
                          eval_every=args.eval_every, num_envs=args.num_envs,
                          max_minutes=args.max_minutes, episodes=args.episodes or 10)
     run_walk(cfg)
@@ -118,7 +123,8 @@ def lineage(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise DbhlError(f"--episodes {args.episodes}; allowed: >= 1")
     record = update_lineage(args.run, args.record, evaluate=not args.no_eval,
-                            episodes=args.episodes, full=args.full, notes=args.notes)
+                            episodes=args.episodes, full=args.full, notes=args.notes,
+                            policy=args.policy)
     last = record["segments"][-1]
     print(f"{len(record['segments'])} segments, {record['env_steps']:,} env steps; newest: "
           f"iterations {last['start_iteration']}-{last['end_iteration']}, milestones "

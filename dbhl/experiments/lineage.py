@@ -118,8 +118,12 @@ def narrow(results: dict[str, Any]) -> bool:
 
 def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | None = None, *,
                    evaluate: bool = True, episodes: int | None = None, full: bool = False,
-                   notes: str | None = None, log=print) -> dict[str, Any]:
+                   notes: str | None = None, policy: str | os.PathLike | None = None,
+                   log=print) -> dict[str, Any]:
+    """Copy the run's new segments into the record; evaluate `policy` (default: the run's own
+    export), which must be the newest segment's end, when that segment has no evaluation."""
     run_dir = Path(run_dir)
+    policy_dir = Path(policy) if policy is not None else run_dir
     record_path = Path(record_path) if record_path else run_dir / LINEAGE_FILE
     if not (run_dir / "run.json").is_file():
         raise DbhlError(f"{str(run_dir)!r} is not a dbhl run directory (no run.json)")
@@ -135,13 +139,15 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     if notes:
         last["notes"] = notes
     if evaluate and "eval" not in last:
-        policy = json.loads((run_dir / "policy.json").read_text())
-        it = policy.get("source", {}).get("iteration")
+        if not (policy_dir / "policy.json").is_file():
+            raise DbhlError(f"{str(policy_dir)!r} holds no exported policy (policy.json)")
+        contract = json.loads((policy_dir / "policy.json").read_text())
+        it = contract.get("source", {}).get("iteration")
         if it != last["end_iteration"]:
-            raise DbhlError(f"{run_dir / 'policy.json'} is iteration {it}, the newest segment "
-                            f"ends at {last['end_iteration']}: export it first")
+            raise DbhlError(f"{policy_dir / 'policy.json'} is iteration {it}, the newest "
+                            f"segment ends at {last['end_iteration']}: export it first")
         log(f"evaluating iteration {it} ({last['end_env_steps']:,} env steps)")
-        last["eval"] = evaluate_suite(run_dir, episodes, full=full, log=log)
+        last["eval"] = evaluate_suite(policy_dir, episodes, full=full, log=log)
         last["milestones"] = {"walks": walks(last["eval"]), "narrow": narrow(last["eval"])}
     record["env_steps"] = last["end_env_steps"]
     record["iterations"] = last["end_iteration"]

@@ -54,6 +54,7 @@ class WalkConfig:
     out: Path
     arms: tuple[WalkArm, ...] = (WalkArm("defaults"),)
     seeds: int = 1
+    first_seed: int = 0  # seeds first_seed .. first_seed + seeds - 1
     env_steps: float = 20e6  # budget per (arm, seed)
     eval_every: float = 2e6  # env steps between evaluations
     num_envs: int | None = None
@@ -71,12 +72,18 @@ class WalkConfig:
         if len(set(map(slug, names))) != len(names):
             raise DbhlError(f"arm names {names} are not distinct; allowed: distinct names")
         check_range("seeds", self.seeds, 1, 100)
+        check_range("first_seed", self.first_seed, 0, 10**6)
         check_range("env_steps", self.env_steps, 1, 1e12)
         check_range("eval_every", self.eval_every, 1, self.env_steps)
         check_range("episodes", self.episodes, 1, 10_000)
         check_range("walk_success", self.walk_success, 0.0, 1.0)
         if self.max_minutes is not None:
             check_range("max_minutes", self.max_minutes, 0.0, 1e7, low_open=True)
+
+
+    @property
+    def seed_list(self) -> range:
+        return range(self.first_seed, self.first_seed + self.seeds)
 
 
 def parse_arm(text: str) -> WalkArm:
@@ -115,7 +122,7 @@ def run_walk(cfg: WalkConfig, log: Callable[[str], None] = print) -> dict[str, A
     record = _load(cfg.out / "walk.json")
     stopped = False
     for arm in cfg.arms:
-        for seed in range(cfg.seeds):
+        for seed in cfg.seed_list:
             key = f"{slug(arm.name)}/seed{seed}"
             points = record["points"].setdefault(key, [])
             while not stopped:
@@ -201,7 +208,7 @@ def walk_table(cfg: WalkConfig, record: dict) -> str:
             + " | ".join(f"{n} success / MXD (m)" for n in WALK_SETTINGS) + " |")
     rows = [head, "|" + "---|" * (5 + len(WALK_SETTINGS))]
     for arm in cfg.arms:
-        for seed in range(cfg.seeds):
+        for seed in cfg.seed_list:
             points = record["points"].get(f"{slug(arm.name)}/seed{seed}", [])
             if not points:
                 continue

@@ -127,21 +127,21 @@ def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
         if len(x):
             ax.plot(x, y, label=term)
     ax.set_title("per-term episode reward (per s)", fontsize=10)
-    ax.legend(fontsize=7)
+    _legend(ax)
     ax = axes.flat[5]
     for tag, label in (("Value/total", "V_total = Σ V_i"), ("Return/total", "return (Σ heads)")):
         x, y = xy(tag)
         if len(x):
             ax.plot(x, y, label=label)
     ax.set_title("critic", fontsize=10)
-    ax.legend(fontsize=7)
+    _legend(ax)
     ax = axes.flat[6]
     for tag in sorted(t for t in scalars if t.startswith("Episode_Termination/")):
         x, y = xy(tag)
         if len(x) and np.nanmax(y) > 0:
             ax.plot(x, y, label=tag.split("/")[1], lw=0.8)
     ax.set_title("why episodes end (share of the ending ones)", fontsize=10)
-    ax.legend(fontsize=7)
+    _legend(ax)
     ax = axes.flat[7]
     for tag, label in (("Episode/forward_velocity", "forward velocity"),
                        ("Episode/command_vx", "commanded v_x"),
@@ -150,7 +150,7 @@ def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
         if len(x):
             ax.plot(x, y, label=label, lw=0.8)
     ax.set_title("forward velocity (m/s), training level", fontsize=10)
-    ax.legend(fontsize=7)
+    _legend(ax)
     _plot_lineage(axes.flat[8], Path(run_dir))
     for ax in axes.flat:
         ax.set_xlabel("env steps", fontsize=8)
@@ -176,5 +176,9 @@ def _plot_lineage(ax, run_dir: Path) -> None:
     for label, pts in sorted(series.items()):
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label, lw=0.8)
     ax.set_ylim(-0.02, 1.02)
-    if series:
-        ax.legend(fontsize=6)
+    _legend(ax, 6)
+
+
+def _legend(ax, size: int = 7) -> None:
+    if ax.get_legend_handles_labels()[0]:  # a panel with no curve (yet) gets no legend
+        ax.legend(fontsize=size)
