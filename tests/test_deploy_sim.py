@@ -117,13 +117,12 @@ def test_remote_script():
         SimRobot(SimRobotConfig(track="moon"))
 
 
-def test_the_controller_walks_the_simulated_robot_in_lockstep():
-    """The safety sequence on the simulated robot, commands applied as they are computed: in the
-    air through zero torque and the move, then released at A, the left stick forward (0.5 m/s)
-    at 3.5 s; the shipped policy walks it for 10 s on planar ground with the default range
-    margin, without a fall, at least 1 m forward (docs/results.md)."""
+def _lockstep(policy, cfg: DeployConfig) -> tuple[SimRobot, Controller, list[Phase]]:
+    """The safety sequence on the simulated robot, commands applied as they are computed: in
+    the air through zero torque and the move, released at A (3 s), the left stick forward
+    (0.5 m/s) at 3.5 s, 13.5 s in all; the phases the controller went through."""
     robot = SimRobot(SimRobotConfig(script="0.5:start 3:A 3:release 3.5:ly=1.0"))
-    ctl = Controller(OnnxPolicy(SHIPPED), DeployConfig())
+    ctl = Controller(OnnxPolicy(policy), cfg)
     phases, t = [], 0.0
     per_cycle = round(ctl.policy.control_dt / robot.period)
     for k in range(round(13.5 / robot.period)):
@@ -135,6 +134,13 @@ def test_the_controller_walks_the_simulated_robot_in_lockstep():
                 phases.append(ctl.phase)
         robot.advance()
         t += robot.period
+    return robot, ctl, phases
+
+
+def test_the_controller_walks_the_simulated_robot_in_lockstep():
+    """The shipped policy walks the simulated robot for 10 s on planar ground with the default
+    range margin, without a fall, at least 1 m forward (docs/results.md)."""
+    robot, _, phases = _lockstep(SHIPPED, DeployConfig())
     assert phases == [Phase.ZERO_TORQUE, Phase.MOVE, Phase.HOLD, Phase.POLICY]
     s = robot.stats
     assert s.crc_failures == 0 and s.released_sim_s is not None
@@ -147,16 +153,6 @@ def test_the_former_policy_stands_the_simulated_robot_with_a_wide_range_margin()
     """The former shipped policy (balances, does not walk) keeps the robot up for 10 s; its
     ankle-pitch targets lie up to ~0.36 rad past the range, so it needs a 0.3 rad range margin
     (with the default 0.03 it falls after ~7.5 s)."""
-    robot = SimRobot(SimRobotConfig(script="0.5:start 3:A 3:release 3.5:ly=1.0"))
-    ctl = Controller(OnnxPolicy(PREVIOUS), DeployConfig(range_margin=0.3))
-    t = 0.0
-    per_cycle = round(ctl.policy.control_dt / robot.period)
-    for k in range(round(13.5 / robot.period)):
-        if k % per_cycle == 0:
-            cmd = ctl.cycle(robot.state(), t)
-            cmd.pack()
-            robot.apply(cmd)
-        robot.advance()
-        t += robot.period
+    robot, ctl, _ = _lockstep(PREVIOUS, DeployConfig(range_margin=0.3))
     assert ctl.phase is Phase.POLICY and not robot.stats.fell
     assert robot.stats.walk_time_s >= 10.0

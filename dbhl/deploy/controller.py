@@ -24,11 +24,12 @@ velocity limit or an angle more than Q_RANGE_TOL outside the joint's range -> da
 "bad_state" and the reading in `fault`. A command with a non-finite field is never returned:
 damping instead, reason "bad_command".
 
-The shipped policy presses its ankles toward their pitch limits (targets past the range in
-~40 % of its cycles; the joint itself stays ~0.45 rad inside), as training let it (the
-simulator limits the force, not the target). With the default margin that torque is taken
-away and the simulated robot falls after ~7 s; it stands with `range_margin` 0.3
-(tests/test_deploy_sim.py), an explicit setting (`dbhl deploy --range-margin 0.3`).
+The former shipped policy (`dbhl-cpu`) presses its ankles toward their pitch limits (targets
+past the range in ~40 % of its cycles; the joint itself stays ~0.45 rad inside), as training
+let it (the simulator limits the force, not the target). With the default margin that torque
+is taken away and the simulated robot falls after ~7 s; it stands with `range_margin` 0.3
+(tests/test_deploy_sim.py), an explicit setting (`dbhl deploy --range-margin 0.3`). The shipped
+`dbhl` walks with the default.
 """
 
 from __future__ import annotations

@@ -42,6 +42,9 @@ class PushConfig:
         check_range("push.mean_interval_s", self.mean_interval_s, 0.0, 1e6, low_open=True)
 
 
+NO_PUSH = PushConfig(max_velocity=0.0)  # evaluations with pushes off
+
+
 @dataclass(frozen=True)
 class SimSettings:
     """The simulator the evaluation runs: `eval` = Unitree's sim-to-sim (dt 0.002, 10 substeps

@@ -27,12 +27,11 @@ from pathlib import Path
 from typing import Any
 
 from dbhl.errors import DbhlError
-from dbhl.eval.settings import EvalConfig, PushConfig
+from dbhl.eval.settings import NO_PUSH, EvalConfig
 from dbhl.files import write_json
 from dbhl.learner.segments import read_segments
 
 LINEAGE_FILE = "LINEAGE.json"
-NO_PUSH = PushConfig(max_velocity=0.0)
 WALK_BAR = 0.9  # milestone "walks": success on open ground and the 1.0 m path at 0.3 and 0.5 m/s
 NARROW_BARS = {"narrow": 0.9, "narrow_30": 0.8, "realworld": 0.8}  # milestone "narrow"
 
@@ -82,13 +81,15 @@ def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *
     return results
 
 
+def setting_metrics(report: dict) -> dict[str, dict[str, Any]]:
+    """`terrain_width` -> success rate, MXD, falls and episodes of an evaluation report."""
+    return {f"{terrain}_{width}": {k: m[k] for k in ("success_rate", "mxd", "falls", "episodes")
+                                   if k in m}
+            for terrain, by_width in report["results"].items() for width, m in by_width.items()}
+
+
 def _metrics(report: dict) -> dict[str, Any]:
-    out = {"sim": report["sim"], "settings": {}}
-    for terrain, by_width in report["results"].items():
-        for width, m in by_width.items():
-            out["settings"][f"{terrain}_{width}"] = {
-                k: m[k] for k in ("success_rate", "mxd", "falls", "episodes") if k in m}
-    return out
+    return {"sim": report["sim"], "settings": setting_metrics(report)}
 
 
 def _short(metrics: dict) -> str:

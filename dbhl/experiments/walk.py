@@ -27,11 +27,11 @@ from pathlib import Path
 from typing import Any
 
 from dbhl.errors import DbhlError, check_range
-from dbhl.eval.settings import EvalConfig, PushConfig
+from dbhl.eval.settings import NO_PUSH, EvalConfig
+from dbhl.experiments.lineage import setting_metrics
 from dbhl.experiments.plan import slug
 from dbhl.files import save_figure, write_json
 
-NO_PUSH = PushConfig(max_velocity=0.0)
 # name -> (terrain, width, speed m/s)
 WALK_SETTINGS: dict[str, tuple[str, float, float]] = {
     "open": ("planar", 1.0, 0.5),
@@ -146,10 +146,7 @@ def run_walk(cfg: WalkConfig, log: Callable[[str], None] = print) -> dict[str, A
                     "train_minutes": float(run.runner.logger.tot_time) / 60, "settings": {}}
                 for name in WALK_SETTINGS:
                     report = evaluate(point_dir, eval_config(name, cfg), progress=False)
-                    metrics = next(iter(next(iter(report["results"].values())).values()))
-                    point["settings"][name] = {k: metrics[k] for k in
-                                               ("success_rate", "mxd", "falls", "episodes")
-                                               if k in metrics}
+                    (point["settings"][name],) = setting_metrics(report).values()
                 points.append(point)
                 log(f"{arm.name} seed {seed} @ {steps:,} env steps: " + ", ".join(
                     f"{n} {m['success_rate']:.2f}" for n, m in point["settings"].items()))

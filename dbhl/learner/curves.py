@@ -21,8 +21,8 @@ PANELS = (
     ("Curriculum/terrain_level", "mean terrain level"),
     ("Perf/total_fps", "env steps/s (collection + update)"),
 )
-TERMS = ("lin_vel_tracking", "zmp", "angular_momentum", "alive", "action_smoothness",
-         "feet_air_time")
+TERMS = ("lin_vel_tracking", "zmp", "angular_momentum", "alive", "termination",
+         "action_smoothness", "feet_air_time")
 
 
 # what `write_log_csv` keeps by default: the curves, the termination reasons, the critic

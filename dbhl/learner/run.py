@@ -284,7 +284,7 @@ class TrainingRun:
     """The env, the runner and the run directory of one training run.
 
     With a `checkpoint` (a resume, an export) the configs are the run's own (`stored_configs`;
-    `recipe` is its run.json as stored, `settings` what this session changed in it)."""
+    `recipe` is its run.json as stored, `settings` the settings this resume changed in it)."""
 
     def __init__(self, settings: TrainSettings, run_dir: str | os.PathLike, *,
                  checkpoint: Path | None = None, recipe: TrainSettings | None = None,

@@ -143,8 +143,8 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         stopped_by = "iterations"
         it = start_it
         self.interrupted_by = None
+        handlers = _interrupt_on_signals()
         try:
-            handlers = _interrupt_on_signals()
             while it < total_it:
                 obs = self._iteration(it, start_it, total_it, obs)
                 it += 1
@@ -163,7 +163,7 @@ class VectorOnPolicyRunner(OnPolicyRunner):
             say(f"\ninterrupted by {signal.Signals(self.interrupted_by).name} at iteration {it}; "
                 "saving a checkpoint")
         finally:
-            _restore_signals(locals().get("handlers", {}))
+            _restore_signals(handlers)
             if bar is not None:
                 bar.close()
             if self.logger.writer is not None and it > start_it:

@@ -285,8 +285,7 @@ class DbhlEnv(VecEnv):
             base_height=s.base_pos[:, 2] - base_ground, edge_distance=edge,
             zmp_distance=self._zmp.distance, angmom_base=l_base, base_acc=base_acc,
             body_vel_yaw=vel_yaw, episode_time=self.episode_length_buf.to(self.dtype) * self.dt,
-            joint_acc=joint_acc, air_time_now=self.air_time.clone(),
-            contact_time=self.contact_time.clone())
+            joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time)
 
     def _yaw_rate_command(self, yaw: torch.Tensor) -> torch.Tensor:
         """clip(0.5 * heading error to +x, ±1 rad/s): keep facing along the path."""
