@@ -34,10 +34,11 @@ def test_segments_then_record_then_resume(tmp_path):
     said: list[str] = []
     record = update_lineage(run_dir, episodes=1, log=said.append)
     last = record["segments"][-1]
-    assert {"walk", "walk_0.3", "walk_10ms", "stand"} <= set(last["eval"])
+    assert set(last["eval"]) == {"walk", "walk_0.3", "walk_10ms", "stand", "narrow",
+                                 "narrow_30", "realworld"}
     assert last["eval"]["walk_10ms"]["sim"]["name"] == "train"
     assert last["milestones"] == {"walks": False, "narrow": False}  # 2 iterations: no walker
-    assert "narrow" not in last["eval"]  # the narrow settings wait until it walks
+    # Table I waits until it walks
     assert json.loads((run_dir / "LINEAGE.json").read_text()) == record
 
     # again: nothing new to evaluate, nothing duplicated
@@ -83,3 +84,25 @@ def test_milestones_from_results():
 def test_not_a_run(tmp_path):
     with pytest.raises(DbhlError, match="not a dbhl run directory"):
         update_lineage(tmp_path)
+
+
+@pytest.mark.parametrize("walking, full, table1", [(False, False, False), (True, False, True),
+                                                   (False, True, True)])
+def test_table1_runs_once_it_walks(monkeypatch, walking, full, table1):
+    import dbhl.eval.evaluate as ev
+    import dbhl.experiments.lineage as lineage
+
+    ran: list[tuple] = []
+
+    def fake(policy, cfg, track=None, progress=False):
+        ran.append((cfg.terrains, cfg.latency_ms, track))
+        sr = 1.0 if walking else 0.0
+        return {"sim": {}, "results": {"x": {"1.00": {"success_rate": sr, "mxd": 5.0,
+                                                     "falls": 0, "episodes": 1}}}}
+
+    monkeypatch.setattr(ev, "evaluate", fake)
+    out = lineage.evaluate_suite("unused", full=full, log=lambda _: None)
+    assert ("table1" in out) == table1 and ("table1_10ms" in out) == table1
+    assert len(ran) == len(out) == 7 + 2 * table1
+    if table1:
+        assert ran[-1] == (("flat", "slope", "stairs"), 10.0, None)

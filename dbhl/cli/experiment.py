@@ -43,20 +43,34 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "lineage", help="a training lineage's record: its segments and their evaluation",
         description="Copy RUN's segments (segments.json: one per start or resume) into the "
         "lineage record and evaluate the run's exported policy with the fixed suite (walk, "
-        "walk at 0.3 m/s, walk with 10 ms latency and start noise, stand; once it walks: flat "
-        "0.35 and 0.30 m with pushes and the real-world track; --full adds Table I). "
-        "Results go to the newest segment.")
+        "walk at 0.3 m/s, walk with 10 ms latency and start noise, stand, flat 0.35 and 0.30 m "
+        "with pushes, the real-world track; the nine Table I settings with and without latency "
+        "once it walks, or with --full). Results go to the newest segment.")
     li.add_argument("run", help="the lineage's run directory")
     li.add_argument("--record", default=None, help="default: RUN/LINEAGE.json")
     li.add_argument("--episodes", type=int, default=None,
                     help="episodes per setting (default: 20 walk, 10 stand, 100 narrow)")
-    li.add_argument("--full", action="store_true", help="also the nine Table I settings")
+    li.add_argument("--full", action="store_true",
+                    help="the nine Table I settings even before it walks")
     li.add_argument("--no-eval", action="store_true", help="only copy the segments")
     li.add_argument("--notes", default=None, help="a note stored with the newest segment")
     li.add_argument("--policy", default=None,
                     help="the export to evaluate (default: RUN's own policy.json); it must be "
                     "the newest segment's last iteration")
     li.set_defaults(func=lineage)
+
+    sh = sub.add_parser(
+        "ship", help="make a lineage's newest evaluated export the package's policy",
+        description="Compare the newest segment's evaluation (LINEAGE.json) with the shipped "
+        "policy's RESULTS.json setting by setting (the shipped one is evaluated on any setting "
+        "it lacks), refuse a regression unless --accept-regression gives the reason, then "
+        "copy policy.onnx/json and write RESULTS.json (milestones, comparison) and TRAINING.md.")
+    sh.add_argument("lineage", help="the lineage's run directory (with LINEAGE.json)")
+    sh.add_argument("--to", default=None,
+                    help="the policy directory to replace (default: the package's dbhl policy)")
+    sh.add_argument("--accept-regression", default=None, metavar="REASON",
+                    help="ship although some setting got worse; REASON is kept in RESULTS.json")
+    sh.set_defaults(func=ship)
 
 
 def experiment(args: argparse.Namespace) -> int:
@@ -114,6 +128,19 @@ def walk(args: argparse.Namespace) -> int:
     run_walk(cfg)
     print((out / "walk.md").read_text())
     print(f"outputs in {out}: walk.json, walk.md, walk.png")
+    return 0
+
+
+def ship(args: argparse.Namespace) -> int:
+    from dbhl.cli.demo import SHIPPED
+    from dbhl.experiments.ship import ship as ship_policy
+
+    if args.accept_regression is not None and not args.accept_regression.strip():
+        raise DbhlError("--accept-regression needs a reason")
+    shipped = ship_policy(args.lineage, args.to or SHIPPED,
+                          accept_regression=args.accept_regression)
+    for name, m in shipped["milestones"].items():
+        print(f"{name}: {'reached' if m['reached'] else 'not yet'}")
     return 0
 
 

@@ -6,13 +6,15 @@ steps, wall minutes, throughput, the host's load and CPU steal, the code's commi
 the run's exported policy (the state at the end of the newest segment) with the same suite each
 time:
 
-    walk       the training sim, open ground and the 1.0 m flat path, 0.5 m/s, pushes off
-    walk_10ms  the same with a 10 ms observation-to-action latency and ±0.02 rad start noise
-    stand      open ground at a zero command, 25 s (falls are what counts)
-    narrow     the paper's sim-to-sim, flat 0.35 m with the paper's pushes       } once walk
-    narrow_30  the paper's sim-to-sim, flat 0.30 m with the paper's pushes       } passes
-    realworld  the real-world track (paper Fig. 8's course)                      }
-    table1     the nine Table I settings (with `full=True`)
+    walk         the training sim, open ground and the 1.0 m flat path, 0.5 m/s, pushes off
+    walk_0.3     the same at 0.3 m/s
+    walk_10ms    0.5 m/s with a 10 ms observation-to-action latency and ±0.02 rad start noise
+    stand        open ground at a zero command, 25 s (falls are what counts)
+    narrow       the paper's sim-to-sim, flat 0.35 m with the paper's pushes
+    narrow_30    the paper's sim-to-sim, flat 0.30 m with the paper's pushes
+    realworld    the real-world track (paper Fig. 8's course)
+    table1       the nine Table I settings       } once the "walks" milestone is
+    table1_10ms  the same with latency and noise } reached, or with `full=True`
 
 and stores each setting's success rate, MXD and falls with the segment. `milestones` says which
 of "walks" and "narrow" a segment's evaluation reached.
@@ -36,9 +38,9 @@ WALK_BAR = 0.9  # milestone "walks": success on open ground and the 1.0 m path a
 NARROW_BARS = {"narrow": 0.9, "narrow_30": 0.8, "realworld": 0.8}  # milestone "narrow"
 
 
-def suite(episodes: int | None = None, *, full: bool = False, walks: bool = True
+def suite(episodes: int | None = None, *, full: bool = False
           ) -> dict[str, tuple[EvalConfig, str | None]]:
-    """name -> (EvalConfig, named track or None)."""
+    """name -> (EvalConfig, named track or None); the Table I entries only with `full`."""
     def ep(n: int) -> int:
         return n if episodes is None else episodes
 
@@ -50,12 +52,10 @@ def suite(episodes: int | None = None, *, full: bool = False, walks: bool = True
         "walk_10ms": (replace(walk, latency_ms=10.0, start_noise=0.02), None),
         "stand": (EvalConfig(terrains=("planar",), widths=(1.0,), sim="train", push=NO_PUSH,
                              speed=0.0, duration_s=25.0, episodes=ep(10)), None),
+        "narrow": (EvalConfig(terrains=("flat",), widths=(0.35,), episodes=ep(100)), None),
+        "narrow_30": (EvalConfig(terrains=("flat",), widths=(0.30,), episodes=ep(100)), None),
+        "realworld": (EvalConfig(episodes=ep(20)), "realworld"),
     }
-    if walks:
-        out["narrow"] = (EvalConfig(terrains=("flat",), widths=(0.35,), episodes=ep(100)), None)
-        out["narrow_30"] = (EvalConfig(terrains=("flat",), widths=(0.30,), episodes=ep(100)),
-                            None)
-        out["realworld"] = (EvalConfig(episodes=ep(20)), "realworld")
     if full:
         out["table1"] = (EvalConfig(episodes=ep(100)), None)
         out["table1_10ms"] = (EvalConfig(episodes=ep(100), latency_ms=10.0, start_noise=0.02),
@@ -65,15 +65,14 @@ def suite(episodes: int | None = None, *, full: bool = False, walks: bool = True
 
 def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *,
                    full: bool = False, log=print) -> dict[str, Any]:
+    """The suite; Table I too when `full` or once the policy walks (milestone 1)."""
     from dbhl.eval.evaluate import evaluate
 
     results: dict[str, Any] = {}
-    first = suite(episodes, full=False, walks=False)
-    for name, (cfg, track) in first.items():
-        results[name] = _metrics(evaluate(policy_dir, cfg, track=track, progress=False))
-        log(f"  {name}: {_short(results[name])}")
-    if walks(results):
-        for name, (cfg, track) in suite(episodes, full=full).items():
+    for stage in (False, True):
+        if stage and not (full or walks(results)):
+            break
+        for name, (cfg, track) in suite(episodes, full=stage).items():
             if name in results:
                 continue
             results[name] = _metrics(evaluate(policy_dir, cfg, track=track, progress=False))
