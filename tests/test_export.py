@@ -106,11 +106,16 @@ def test_the_shipped_policies_load_and_match_the_current_task(which):
     assert contract["actions"]["joints"] == list(env.action_joints)
     if which == "PREVIOUS":
         assert contract["source"]["iteration"] == 378 and contract["source"]["env_steps"] > 4e6
-    else:  # the lineage's: its record names the same iteration
+    else:  # the lineage's: a segment of its record ends at this iteration, evaluated alike
         record = json.loads((Path(dbhl.__file__).parents[1] / "lineage" / "dbhl" /
                              "LINEAGE.json").read_text())
-        assert contract["source"]["iteration"] == record["iterations"]
-        assert contract["source"]["env_steps"] == record["env_steps"]
+        ends = {s["end_iteration"]: s for s in record["segments"]}
+        segment = ends[contract["source"]["iteration"]]
+        assert contract["source"]["env_steps"] == segment["end_env_steps"]
+        results = json.loads((shipped / "RESULTS.json").read_text())
+        assert results["iteration"] == segment["end_iteration"]
+        for name, entry in segment["eval"].items():
+            assert results["eval"][name] == entry
     obs = env.get_observations()["policy"].numpy()
     assert np.isfinite(session.run(None, {"obs": obs})[0]).all()
 

@@ -46,6 +46,14 @@ def test_segments_then_record_then_resume(tmp_path):
     again = update_lineage(run_dir, episodes=1, log=said.append)
     assert again == record and said == []
 
+    # a suite that grew since: only the missing entry is run, the others are kept
+    shrunk = json.loads((run_dir / "LINEAGE.json").read_text())
+    del shrunk["segments"][-1]["eval"]["realworld"]
+    (run_dir / "LINEAGE.json").write_text(json.dumps(shrunk))
+    again = update_lineage(run_dir, episodes=1, log=said.append)
+    assert [s.split(":")[0] for s in said[1:]] == ["  realworld"] and again == record
+    said.clear()
+
     # a resumed segment is appended; its policy must be exported before it is evaluated
     TrainingRun.resume(run_dir, max_iterations=3).train(progress=False, export=False)
     with pytest.raises(DbhlError, match="export it first"):

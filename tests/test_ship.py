@@ -12,7 +12,7 @@ import pytest
 
 from dbhl.cli.main import main
 from dbhl.errors import DbhlError
-from dbhl.experiments.ship import REQUIRED, compare, ship
+from dbhl.experiments.ship import REQUIRED, _lineage_name, compare, ship
 
 POLICY = Path(__file__).resolve().parents[1] / "dbhl" / "assets" / "policies" / "dbhl-cpu"
 
@@ -77,6 +77,8 @@ def test_a_better_policy_ships_with_its_milestones(tmp_path):
     assert len(written["replaced"]["comparison"]) == 10  # every setting of the suite, compared
     assert "| 1 | 0–30 | 184,320 |" in (to / "TRAINING.md").read_text()
     assert any("WORSE" not in line and "narrow" in line for line in said)
+    again = ship(lineage, to, log=said.append)  # the same iteration again: replaces nothing
+    assert again["replaced"] == written["replaced"]
 
 
 def test_a_regression_is_refused_unless_its_reason_is_given(tmp_path):
@@ -141,3 +143,23 @@ def test_bad_lineages_are_refused(tmp_path, capsys):
     with pytest.raises(DbhlError, match="iteration 29, the record's newest segment ends at 30"):
         ship(lineage, to, log=lambda _: None)
     assert main(["ship", str(lineage), "--to", str(to), "--accept-regression", " "]) == 2
+
+
+def test_settings_the_shipped_policy_lacks_come_from_its_segment_of_the_record(tmp_path):
+    new = _suite(1.0, 6.0, 0)
+    lineage = _lineage(tmp_path, new)
+    record = json.loads((lineage / "LINEAGE.json").read_text())
+    earlier = copy.deepcopy(record["segments"][0])
+    earlier.update(end_iteration=10, end_env_steps=61440, eval=_suite(0.5, 2.0, 3))
+    record["segments"].insert(0, earlier)
+    (lineage / "LINEAGE.json").write_text(json.dumps(record))
+    old = {k: v for k, v in _suite(0.5, 2.0, 3).items() if k != "realworld"}
+    to = _shipped(tmp_path, old)
+    results = json.loads((to / "RESULTS.json").read_text())
+    results["lineage"] = _lineage_name(lineage)
+    (to / "RESULTS.json").write_text(json.dumps(results))
+    said: list[str] = []
+    out = ship(lineage, to, log=said.append)
+    assert not any("running it" in s for s in said)  # nothing evaluated
+    row = next(r for r in out["replaced"]["comparison"] if r["suite"] == "realworld")
+    assert row["old"] == {"success_rate": 0.5, "mxd": 2.0, "falls": 3}

@@ -64,11 +64,13 @@ def suite(episodes: int | None = None, *, full: bool = False
 
 
 def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *,
-                   full: bool = False, log=print) -> dict[str, Any]:
-    """The suite; Table I too when `full` or once the policy walks (milestone 1)."""
+                   full: bool = False, log=print, done: dict[str, Any] | None = None
+                   ) -> dict[str, Any]:
+    """The suite; Table I too when `full` or once the policy walks (milestone 1). Entries in
+    `done` (an earlier evaluation of the same policy) are kept, not run again."""
     from dbhl.eval.evaluate import evaluate
 
-    results: dict[str, Any] = {}
+    results: dict[str, Any] = dict(done or {})
     for stage in (False, True):
         if stage and not (full or walks(results)):
             break
@@ -138,7 +140,7 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     last = record["segments"][-1]
     if notes:
         last["notes"] = notes
-    if evaluate and "eval" not in last:
+    if evaluate and _lacking(last, full):
         if not (policy_dir / "policy.json").is_file():
             raise DbhlError(f"{str(policy_dir)!r} holds no exported policy (policy.json)")
         contract = json.loads((policy_dir / "policy.json").read_text())
@@ -147,7 +149,9 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
             raise DbhlError(f"{policy_dir / 'policy.json'} is iteration {it}, the newest "
                             f"segment ends at {last['end_iteration']}: export it first")
         log(f"evaluating iteration {it} ({last['end_env_steps']:,} env steps)")
-        last["eval"] = evaluate_suite(policy_dir, episodes, full=full, log=log)
+        # an evaluated segment keeps its figures; settings added to the suite since are run
+        last["eval"] = evaluate_suite(policy_dir, episodes, full=full, log=log,
+                                      done=last.get("eval"))
         last["milestones"] = {"walks": walks(last["eval"]), "narrow": narrow(last["eval"])}
     record["env_steps"] = last["end_env_steps"]
     record["iterations"] = last["end_iteration"]
@@ -158,6 +162,15 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     write_log_csv(run_dir)
     plot_curves(run_dir, run_dir / "curves.png")
     return record
+
+
+def _lacking(segment: dict[str, Any], full: bool) -> bool:
+    """Whether the segment misses part of the suite (never evaluated, or the suite grew)."""
+    done = segment.get("eval")
+    if done is None:
+        return True
+    wanted = suite(full=full or walks(done))
+    return any(name not in done for name in wanted)
 
 
 def _read(path: Path) -> dict[str, Any]:

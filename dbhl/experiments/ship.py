@@ -77,6 +77,11 @@ def _fmt(metrics: dict[str, Any], names: dict[str, str]) -> str:
                      for k, m in metrics["settings"].items())
 
 
+def _stand(metrics: dict[str, Any]) -> str:
+    return ", ".join(f"{m.get('falls', 0)}/{m.get('episodes', '?')} falls, drift (MXD) "
+                     f"{m['mxd']:.2f} m" for m in metrics["settings"].values())
+
+
 def milestone_details(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """The demo's milestone lines, composed from the suite's figures."""
     names = {"planar_1.00": "open ground", "flat_1.00": "flat 1.0 m path",
@@ -86,7 +91,7 @@ def milestone_details(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
             f"fall standing. 0.5 m/s: {_fmt(results['walk'], names)}; 0.3 m/s: "
             f"{_fmt(results['walk_0.3'], names)}; 0.5 m/s with 10 ms latency and ±0.02 rad "
             f"start noise: {_fmt(results['walk_10ms'], names)}; zero command 25 s: "
-            f"{_fmt(results['stand'], names)} (training simulator, pushes off)")
+            f"{_stand(results['stand'])} (training simulator, pushes off)")
     nar = (f"needs flat 0.35 m >= {NARROW_BARS['narrow']}, 0.30 m >= "
            f"{NARROW_BARS['narrow_30']}, real-world track >= {NARROW_BARS['realworld']}. "
            f"With the paper's pushes (0.3 m/s, 25 s, dt 0.002 x 10): "
@@ -153,7 +158,8 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
     old_path = to / RESULTS_FILE
     old = json.loads(old_path.read_text()) if old_path.is_file() else None
     if old is not None:
-        _evaluate_missing(to, old, results, log)
+        _evaluate_missing(to, old, results, record if old.get("lineage") ==
+                          _lineage_name(lineage_dir) else {"segments": []}, log)
     rows = compare(results, old.get("eval", {})) if old else []
     if rows:
         log(f"against the shipped iteration {old.get('iteration')} "
@@ -166,10 +172,13 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
                         f"{RESULTS_FILE})")
     to.mkdir(parents=True, exist_ok=True)
     name = _lineage_name(lineage_dir)
+    # shipping the iteration already shipped refreshes its results; it replaces nothing
+    same = old is not None and old.get("lineage") == name and \
+        old.get("iteration") == last["end_iteration"]
     shipped = {"lineage": name, "iteration": last["end_iteration"],
                "env_steps": last["end_env_steps"], "milestones": milestone_details(results),
                "eval": results,
-               "replaced": None if old is None else {
+               "replaced": old.get("replaced") if same else None if old is None else {
                    "iteration": old.get("iteration"), "env_steps": old.get("env_steps"),
                    "lineage": old.get("lineage"), "comparison": rows,
                    "regressions": worse, "accepted_because": accept_regression if worse
@@ -180,21 +189,28 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
     write_json(old_path, shipped)
     write_text(to / "TRAINING.md", training_md(record, name))
     log(f"shipped iteration {last['end_iteration']} ({last['end_env_steps']:,} env steps) to "
-        f"{to}" + (f"; accepted regressions: {'; '.join(worse)}" if worse else ""))
+        f"{_lineage_name(to)}" + (f"; accepted regressions: {'; '.join(worse)}" if worse else ""))
     return shipped
 
 
 def _evaluate_missing(policy_dir: Path, old: dict[str, Any], results: dict[str, Any],
-                      log) -> None:
+                      record: dict[str, Any], log) -> None:
     """Suite entries the new policy has and the shipped one lacks (the suite grew since it
-    shipped): evaluate the shipped policy on them with the same settings and seeds."""
+    shipped): taken from the lineage record when a segment of it ends at the shipped iteration
+    and has them, else evaluated on the shipped policy with the same settings and seeds."""
     from dbhl.eval.evaluate import evaluate
     from dbhl.experiments.lineage import setting_metrics
 
     configs = suite(full=True)
     old_eval = old.setdefault("eval", {})
+    same = [s.get("eval", {}) for s in record["segments"]
+            if s.get("end_iteration") == old.get("iteration")
+            and s.get("end_env_steps") == old.get("env_steps")]
     for name in results:
         if name in old_eval or name not in configs:
+            continue
+        if same and name in same[0]:
+            old_eval[name] = same[0][name]
             continue
         cfg, track = configs[name]
         episodes = next(iter(results[name]["settings"].values())).get("episodes")
