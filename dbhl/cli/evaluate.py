@@ -27,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="output directory (default: <policy>/eval; ./out/eval/<policy name> "
                    "when the policy is inside the installed package or its directory is not "
                    "writable)")
-    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--episodes", type=int, default=None,
+                   help="per setting (default 100; --speed-map 4 per command)")
     e.add_argument("--duration", type=float, default=None, help="s (default 25; --sim train 20)")
     e.add_argument("--speed", type=float, default=None,
                    help="heading command m/s (default 0.3; --sim train 0.5)")
@@ -39,8 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="max push velocity (m/s) on flat; 0: no pushes (default 0.6)")
     e.add_argument("--track", default=None,
                    help="one named track instead (e.g. realworld; dbhl terrain --list)")
-    e.add_argument("--sim", default="eval", choices=("eval", "train"),
-                   help="eval: dt 0.002 x 10 (Unitree's sim-to-sim); train: the policy's own")
+    e.add_argument("--sim", default=None, choices=("eval", "train"),
+                   help="eval: dt 0.002 x 10 (Unitree's sim-to-sim, the default); train: the "
+                   "policy's own (the default of --speed-map)")
     e.add_argument("--latency-ms", type=float, default=0.0, metavar="L",
                    help="observation-to-action latency: each PD target is applied L ms after "
                    "the observation it comes from, rounded to whole physics steps (0 to 100; "
@@ -56,6 +58,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--compare", nargs="*", default=[], metavar="POLICY",
                    help="--push-test: more policies on the same plot")
     e.add_argument("--no-snapshots", action="store_true", help="--push-test without renders")
+    e.add_argument("--speed-map", nargs="*", type=float, default=None, metavar="V",
+                   help="velocity tracking instead: the forward speed walked on open ground at "
+                   "each heading command V (default 0 0.2 0.3 0.4 0.5 0.7 1.0 m/s; training sim "
+                   "unless --sim eval, 20 s unless --duration, the first 5 s not counted)")
     e.set_defaults(func=evaluate)
 
 
@@ -68,6 +74,12 @@ def evaluate(args: argparse.Namespace) -> int:
 
     load_policy(args.policy)  # a missing or mismatched policy fails here, in one line
     out = Path(args.out) if args.out else default_out(args.policy)
+    if args.episodes is not None and args.episodes < 1:
+        raise DbhlError(f"--episodes {args.episodes}; allowed: >= 1")
+    if args.speed_map is not None:
+        return _speed_map(args, out)
+    args.episodes = args.episodes or 100
+    args.sim = args.sim or "eval"
     if args.push_test:
         if args.latency_ms or args.start_noise:
             raise DbhlError("--latency-ms and --start-noise apply to the settings' evaluation, "
@@ -106,6 +118,23 @@ def evaluate(args: argparse.Namespace) -> int:
         print((out / "table1.md").read_text())
         print(f"wrote {paths['json']}, {paths['table']}, {paths['plot']} "
               f"({report['seconds']:.0f} s)")
+    return 0
+
+
+def _speed_map(args: argparse.Namespace, out: Path) -> int:
+    from dbhl.eval.tracking import DEFAULT_COMMANDS, format_speed_map, speed_map, write_speed_map
+
+    commands = tuple(args.speed_map) or DEFAULT_COMMANDS
+    bad = [v for v in commands if not -2.0 <= v <= 2.0]
+    if bad:
+        raise DbhlError(f"--speed-map {bad[0]}; allowed: commands in [-2, 2] m/s")
+    check_writable_dir(out)
+    result = speed_map(args.policy, commands, episodes=args.episodes or 4,
+                       duration_s=args.duration or 20.0,
+                       sim=args.sim or "train", seed=args.seed)
+    paths = write_speed_map(result, out)
+    print(format_speed_map(result))
+    print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 
 

@@ -10,6 +10,8 @@ time:
     walk_0.3     the same at 0.3 m/s
     walk_10ms    0.5 m/s with a 10 ms observation-to-action latency and ±0.02 rad start noise
     stand        open ground at a zero command, 25 s (falls are what counts)
+    (tracking)   the forward speed walked at each command 0-1 m/s (dbhl.eval.tracking), stored
+                 beside the suite as the segment's `tracking`
     narrow       the paper's sim-to-sim, flat 0.35 m with the paper's pushes
     narrow_30    the paper's sim-to-sim, flat 0.30 m with the paper's pushes
     realworld    the real-world track (paper Fig. 8's course)
@@ -140,7 +142,7 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     last = record["segments"][-1]
     if notes:
         last["notes"] = notes
-    if evaluate and _lacking(last, full):
+    if evaluate and (_lacking(last, full) or "tracking" not in last):
         if not (policy_dir / "policy.json").is_file():
             raise DbhlError(f"{str(policy_dir)!r} holds no exported policy (policy.json)")
         contract = json.loads((policy_dir / "policy.json").read_text())
@@ -149,10 +151,16 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
             raise DbhlError(f"{policy_dir / 'policy.json'} is iteration {it}, the newest "
                             f"segment ends at {last['end_iteration']}: export it first")
         log(f"evaluating iteration {it} ({last['end_env_steps']:,} env steps)")
+    if evaluate and _lacking(last, full):
         # an evaluated segment keeps its figures; settings added to the suite since are run
         last["eval"] = evaluate_suite(policy_dir, episodes, full=full, log=log,
                                       done=last.get("eval"))
         last["milestones"] = {"walks": walks(last["eval"]), "narrow": narrow(last["eval"])}
+    if evaluate and "tracking" not in last:
+        from dbhl.eval.tracking import format_speed_map, speed_map
+
+        last["tracking"] = speed_map(policy_dir, episodes=episodes or 4)
+        log("  tracking (docs/eval.md):\n" + format_speed_map(last["tracking"]))
     record["env_steps"] = last["end_env_steps"]
     record["iterations"] = last["end_iteration"]
     write_json(record_path, record)

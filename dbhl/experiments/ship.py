@@ -177,7 +177,7 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
         old.get("iteration") == last["end_iteration"]
     shipped = {"lineage": name, "iteration": last["end_iteration"],
                "env_steps": last["end_env_steps"], "milestones": milestone_details(results),
-               "eval": results,
+               "eval": results, "tracking": last.get("tracking"),
                "replaced": old.get("replaced") if same else None if old is None else {
                    "iteration": old.get("iteration"), "env_steps": old.get("env_steps"),
                    "lineage": old.get("lineage"), "comparison": rows,
