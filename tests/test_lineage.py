@@ -7,7 +7,7 @@ import json
 import pytest
 
 from dbhl.errors import DbhlError
-from dbhl.experiments.lineage import narrow, update_lineage, walks
+from dbhl.experiments.lineage import markdown_tables, narrow, update_lineage, walks
 from dbhl.learner.run import TrainingRun, TrainSettings
 from dbhl.learner.segments import read_segments
 
@@ -40,6 +40,10 @@ def test_segments_then_record_then_resume(tmp_path):
     assert last["milestones"] == {"walks": False, "narrow": False}  # 2 iterations: no walker
     # Table I waits until it walks
     assert json.loads((run_dir / "LINEAGE.json").read_text()) == record
+    assert [r["command"] for r in last["tracking"]["rows"]] == [0.0, 0.2, 0.3, 0.4, 0.5, 0.7,
+                                                                1.0]
+    tables = markdown_tables(record)
+    assert "| 1 | 0–2 | 32 |" in tables and "| 1 | 0.00M | 0.00 / 0.00 (MXD" in tables
 
     # again: nothing new to evaluate, nothing duplicated
     said.clear()

@@ -54,6 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="the nine Table I settings even before it walks")
     li.add_argument("--no-eval", action="store_true", help="only copy the segments")
     li.add_argument("--notes", default=None, help="a note stored with the newest segment")
+    li.add_argument("--markdown", action="store_true",
+                    help="print the record as markdown tables (training, evaluation)")
     li.add_argument("--policy", default=None,
                     help="the export to evaluate (default: RUN's own policy.json); it must be "
                     "the newest segment's last iteration")
@@ -153,6 +155,10 @@ def lineage(args: argparse.Namespace) -> int:
                             episodes=args.episodes, full=args.full, notes=args.notes,
                             policy=args.policy)
     last = record["segments"][-1]
+    if args.markdown:
+        from dbhl.experiments.lineage import markdown_tables
+
+        print(markdown_tables(record))
     print(f"{len(record['segments'])} segments, {record['env_steps']:,} env steps; newest: "
           f"iterations {last['start_iteration']}-{last['end_iteration']}, milestones "
           f"{last.get('milestones', {})}")

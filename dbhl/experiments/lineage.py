@@ -172,6 +172,50 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     return record
 
 
+def markdown_tables(record: dict[str, Any]) -> str:
+    """The record as two markdown tables: how each segment trained, what it then did."""
+    train = ["| segment | iterations | env steps (end) | wall min | env steps/s | device | "
+             "load avg (1/5/15) | steal | code |", "|---|---|---:|---:|---:|---|---|---:|---|"]
+    evals = ["| segment | env steps | walk 0.5 m/s open / path | walk 0.3 m/s open / path | "
+             "walk 0.5 m/s, 10 ms + start noise | zero command 25 s | flat 0.35 m, pushes | "
+             "flat 0.30 m, pushes | real-world track | walked at 0.3 / 0.5 m/s |",
+             "|---|---:|---|---|---|---|---|---|---|---|"]
+    for i, seg in enumerate(record["segments"], 1):
+        host = seg.get("host", {})
+        load = " / ".join(f"{x:.1f}" for x in host.get("load_avg_1_5_15", []))
+        steal = f"{100 * host['steal']:.1f} %" if host.get("steal") is not None else "—"
+        code = str(seg.get("code", "?"))
+        code = code[:7] + (" + local changes" if code.endswith("+dirty") else "")
+        train.append(f"| {i} | {seg['start_iteration']:,}–{seg['end_iteration']:,} | "
+                     f"{seg['end_env_steps']:,} | {seg['wall_minutes']:.1f} | "
+                     f"{seg['env_steps_per_s']:,.0f} | {seg.get('device', '?')} | {load} | "
+                     f"{steal} | {code} |")
+        ev = seg.get("eval")
+        if not ev:
+            continue
+        cells = [_cell(ev.get(k)) for k in ("walk", "walk_0.3", "walk_10ms")]
+        cells.append("; ".join(f"{m.get('falls')}/{m.get('episodes')} falls, drift "
+                               f"{m['mxd']:.2f} m" for m in
+                               ev.get("stand", {}).get("settings", {}).values()) or "—")
+        cells += [_cell(ev.get(k), falls=True) for k in ("narrow", "narrow_30", "realworld")]
+        speeds = {r["command"]: r["speed"] for r in seg.get("tracking", {}).get("rows", [])}
+        cells.append(" / ".join("—" if speeds.get(c) is None else f"{speeds[c]:.2f}"
+                                for c in (0.3, 0.5)) if speeds else "—")
+        evals.append(f"| {i} | {seg['end_env_steps'] / 1e6:.2f}M | " + " | ".join(cells) + " |")
+    return "\n".join(train) + "\n\n" + "\n".join(evals) + "\n"
+
+
+def _cell(entry: dict[str, Any] | None, falls: bool = False) -> str:
+    if not entry:
+        return "—"
+    ms = list(entry["settings"].values())
+    out = " / ".join(f"{m['success_rate']:.2f}" for m in ms)
+    out += " (MXD " + " / ".join(f"{m['mxd']:.2f}" for m in ms) + " m"
+    if falls:
+        out += ", " + " / ".join(f"{m.get('falls')}/{m.get('episodes')}" for m in ms) + " falls"
+    return out + ")"
+
+
 def _lacking(segment: dict[str, Any], full: bool) -> bool:
     """Whether the segment misses part of the suite (never evaluated, or the suite grew)."""
     done = segment.get("eval")
