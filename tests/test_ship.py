@@ -163,3 +163,14 @@ def test_settings_the_shipped_policy_lacks_come_from_its_segment_of_the_record(t
     assert not any("running it" in s for s in said)  # nothing evaluated
     row = next(r for r in out["replaced"]["comparison"] if r["suite"] == "realworld")
     assert row["old"] == {"success_rate": 0.5, "mxd": 2.0, "falls": 3}
+
+
+def test_corrupt_records_are_one_line_errors(tmp_path):
+    results = _suite(1.0, 6.0, 0)
+    lineage, to = _lineage(tmp_path, results), _shipped(tmp_path, results)
+    (to / "RESULTS.json").write_text("{not json")
+    with pytest.raises(DbhlError, match="RESULTS.json cannot be read as JSON"):
+        ship(lineage, to, log=lambda _: None)
+    (lineage / "LINEAGE.json").write_text("[1, 2]")
+    with pytest.raises(DbhlError, match="LINEAGE.json holds no JSON object"):
+        ship(lineage, to, log=lambda _: None)

@@ -21,7 +21,7 @@ from typing import Any
 
 from dbhl.errors import DbhlError
 from dbhl.experiments.lineage import LINEAGE_FILE, NARROW_BARS, WALK_BAR, narrow, suite, walks
-from dbhl.files import atomic_path, write_json, write_text
+from dbhl.files import atomic_path, check_writable_dir, write_json, write_text
 
 RESULTS_FILE = "RESULTS.json"
 # a setting regresses when its success rate drops by more than SUCCESS_TOL, or its MXD by more
@@ -137,10 +137,10 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
     record_path = lineage_dir / LINEAGE_FILE
     if not record_path.is_file():
         raise DbhlError(f"{str(lineage_dir)!r} has no {LINEAGE_FILE} (run `dbhl lineage` first)")
+    record = _read_json(record_path)
     try:
-        record = json.loads(record_path.read_text())
         last = record["segments"][-1]
-    except (json.JSONDecodeError, KeyError, IndexError, TypeError) as err:
+    except (KeyError, IndexError, TypeError) as err:
         raise DbhlError(f"{record_path} is not a lineage record with segments") from err
     results = last.get("eval") or {}
     missing = [n for n in REQUIRED if n not in results]
@@ -150,13 +150,13 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
     contract_path = lineage_dir / "policy.json"
     if not contract_path.is_file() or not (lineage_dir / "policy.onnx").is_file():
         raise DbhlError(f"{str(lineage_dir)!r} holds no exported policy (policy.onnx + .json)")
-    contract = json.loads(contract_path.read_text())
-    it = contract.get("source", {}).get("iteration")
+    it = _read_json(contract_path).get("source", {}).get("iteration")
     if it != last["end_iteration"]:
         raise DbhlError(f"{contract_path} is iteration {it}, the record's newest segment ends "
                         f"at {last['end_iteration']}: export and evaluate the same iteration")
+    check_writable_dir(to)  # before any evaluation, not after it
     old_path = to / RESULTS_FILE
-    old = json.loads(old_path.read_text()) if old_path.is_file() else None
+    old = _read_json(old_path) if old_path.is_file() else None
     if old is not None:
         _evaluate_missing(to, old, results, record if old.get("lineage") ==
                           _lineage_name(lineage_dir) else {"segments": []}, log)
@@ -219,6 +219,16 @@ def _evaluate_missing(policy_dir: Path, old: dict[str, Any], results: dict[str, 
         log(f"the shipped policy has no {name!r} evaluation: running it")
         report = evaluate(policy_dir, cfg, track=track, progress=False)
         old_eval[name] = {"sim": report["sim"], "settings": setting_metrics(report)}
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DbhlError(f"{path} cannot be read as JSON ({err})") from err
+    if not isinstance(data, dict):
+        raise DbhlError(f"{path} holds no JSON object")
+    return data
 
 
 def _lineage_name(path: Path) -> str:
