@@ -219,14 +219,16 @@ def test_commands_are_clipped_to_the_contract_ranges_with_one_notice():
     policy = OnnxPolicy(SHIPPED)
     cmds = policy.contract["commands"]
     assert cmds["vx"] == [-0.5, 1.0] and cmds["vy"] == [-0.2, 0.2]
-    ctl = Controller(policy, DeployConfig(command=(3.0, -1.0, 5.0)))
+    # the stick's yaw rate as given (heading_hold=False); with the heading rule it turns the
+    # held heading instead (tests/test_deploy_sim.py)
+    ctl = Controller(policy, DeployConfig(command=(3.0, -1.0, 5.0), heading_hold=False))
     assert len(ctl.notices) == 1 and "clipped" in ctl.notices[0]
     assert "[1, -0.2, 1]" in ctl.notices[0]
     t = _to_policy_phase(ctl, policy.default)
     ctl.cycle(_state(5, policy.default), t + DT)
     np.testing.assert_allclose(ctl.last_velocity_command, [1.0, -0.2, 1.0])
 
-    ctl = Controller(policy, DeployConfig(stick_scale=(2.0, 1.0, 3.0)))
+    ctl = Controller(policy, DeployConfig(stick_scale=(2.0, 1.0, 3.0), heading_hold=False))
     assert len(ctl.notices) == 1 and "--stick-scale" in ctl.notices[0]
     t = _to_policy_phase(ctl, policy.default)
     for k, (ly, lx, rx, want) in enumerate([(1.0, -1.0, -1.0, [1.0, 0.2, 1.0]),

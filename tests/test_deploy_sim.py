@@ -149,6 +149,16 @@ def test_the_controller_walks_the_simulated_robot_in_lockstep():
     assert s.x_displacement >= 1.0, s.x_displacement
 
 
+def test_the_heading_rule_keeps_the_walk_straight():
+    """The policy was trained with the yaw-rate command from the heading rule; given a zero
+    yaw rate from the stick instead (no heading hold) it turns away (docs/deploy.md)."""
+    held, _, _ = _lockstep(SHIPPED, DeployConfig())
+    free, _, _ = _lockstep(SHIPPED, DeployConfig(heading_hold=False))
+    yaw = [abs(rpy_of_quat(r.data.qpos[3:7])[2]) for r in (held, free)]
+    assert yaw[0] < 0.3 and yaw[1] > 0.6, yaw
+    assert held.stats.x_displacement > free.stats.x_displacement + 1.0
+
+
 def test_the_former_policy_stands_the_simulated_robot_with_a_wide_range_margin():
     """The former shipped policy (balances, does not walk) keeps the robot up for 10 s; its
     ankle-pitch targets lie up to ~0.36 rad past the range, so it needs a 0.3 rad range margin

@@ -28,8 +28,10 @@ def _suite(success: float, mxd: float, falls: int) -> dict:
                 "narrow": ("flat_0.35",), "narrow_30": ("flat_0.30",),
                 "realworld": ("realworld_0.25",)}
     assert set(settings) == set(REQUIRED)
+    # standing, the x-displacement is drift: the better policy drifts less
     return {name: {"sim": {"name": "train"},
-                   "settings": {k: _metrics(success, mxd, falls, 20) for k in keys}}
+                   "settings": {k: _metrics(success, 1.0 / mxd if name == "stand" else mxd,
+                                            falls, 20) for k in keys}}
             for name, keys in settings.items()}
 
 
@@ -111,6 +113,12 @@ def test_compare_flags_each_kind_of_worse():
                        (_metrics(0.86, 4.8, 5, 100), [])):
         assert compare({"w": {"settings": {"a": new}}}, old)[0]["worse"] == worse
     assert compare({"w": {"settings": {"b": _metrics(0, 0, 9, 9)}}}, old) == []  # not in both
+    # standing at a zero command: less drift is better, more is worse
+    stand = {"stand": {"settings": {"a": _metrics(0.0, 2.0, 0, 10)}}}
+    assert compare({"stand": {"settings": {"a": _metrics(0.0, 0.5, 0, 10)}}}, stand)[0][
+        "worse"] == []
+    assert compare({"stand": {"settings": {"a": _metrics(0.0, -2.5, 0, 10)}}}, stand)[0][
+        "worse"] == ["drift"]
 
 
 def test_the_shipped_policy_is_evaluated_on_settings_it_lacks(tmp_path):

@@ -32,7 +32,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    "; commands are clipped to the contract's ranges (said once at start)")
     d.add_argument("--range-margin", type=float, default=0.03, metavar="RAD",
                    help="how far past each joint's range a target may lie (default 0.03 rad; "
-                   "at most 0.5). The shipped policy needs 0.3 (its ankle targets)")
+                   "at most 0.5). The former dbhl-cpu policy needs 0.3 (its ankle targets)")
+    d.add_argument("--no-heading-hold", action="store_true",
+                   help="yaw rate straight from the right stick instead of the contract's "
+                   "heading rule (hold the yaw at release, the stick turns it; what the policy "
+                   "was trained and evaluated with — without it the shipped policy drifts in "
+                   "yaw)")
     d.add_argument("--unverified-contract", action="store_true",
                    help="run an ONNX file that carries no copy of its contract: policy.json is "
                    "then NOT checked against it")
@@ -101,7 +106,8 @@ def deploy(args: argparse.Namespace) -> int:
     fixed = tuple(args.velocity_command) if args.velocity_command else None
     controller = Controller(policy, DeployConfig(watchdog_s=args.watchdog, command=fixed,
                                                  stick_scale=tuple(args.stick_scale),
-                                                 range_margin=args.range_margin))
+                                                 range_margin=args.range_margin,
+                                                 heading_hold=not args.no_heading_hold))
     if args.realtime is not None:
         from dbhl.deploy.realtime import request_realtime
 

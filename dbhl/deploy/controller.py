@@ -43,6 +43,7 @@ import numpy as np
 from dbhl.deploy.messages import NUM_MOTORS, LowCmd, LowState, MotorCmd, parse_remote
 from dbhl.errors import DbhlError
 from dbhl.robot.figures import load_figures
+from dbhl.runtime.frames import yaw_of_matrix
 from dbhl.runtime.policy import OnnxPolicy
 
 
@@ -73,6 +74,11 @@ class DeployConfig:
     stick_scale: tuple[float, float, float] = (0.5, 0.2, 0.5)  # m/s, m/s, rad/s at full stick
     robot: str = "h1_2"
     range_margin: float = RANGE_MARGIN  # rad past each joint's range a target may lie
+    # the yaw-rate command from the contract's heading rule, as in training and `dbhl eval`:
+    # the yaw at release is the heading to hold, the right stick (or a fixed wz) turns it, and
+    # wz = clip(heading_gain * wrap(heading - yaw), +-max_yaw_rate). Off: wz straight from the
+    # stick, which a policy trained on the rule does not hold (it drifts in yaw)
+    heading_hold: bool = True
 
 
 def command_limits(contract: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +140,7 @@ class Controller:
         self.phase_start = 0.0
         self.move_from = np.zeros(self.n)
         self.last_action = np.zeros((1, policy.num_actions))
+        self.heading: float | None = None  # rad, the yaw the heading rule holds
         # what the last cycle computed, for the cycle log (obs/action only in the policy phase)
         self.last_obs: np.ndarray | None = None
         self.last_velocity_command: np.ndarray | None = None
@@ -168,6 +175,7 @@ class Controller:
         elif self.phase is Phase.HOLD and "A" in buttons:
             self.observer.reset()
             self.last_action[:] = 0.0
+            self.heading = None  # taken from the first policy cycle's yaw
             self._enter(Phase.POLICY, now)
         return self._guarded(s, now)
 
@@ -267,11 +275,27 @@ class Controller:
         quat = np.array(s.quaternion, dtype=np.float64)[None]
         gyro = np.array(s.gyroscope, dtype=np.float64)[None]
         self.last_velocity_command = self.velocity_command(s)
+        if self.cfg.heading_hold:
+            self.last_velocity_command[2] = self._heading_rate(quat, gyro, q, dq,
+                                                               self.last_velocity_command[2])
         obs = self.observer.observe(q, dq, quat, gyro, self.last_velocity_command[None],
                                     self.last_action)
         self.last_obs = obs[0]
         self.last_action = self.policy.act(obs).astype(np.float64)
         return self.policy.targets(self.last_action)[0]
+
+    def _heading_rate(self, quat: np.ndarray, gyro: np.ndarray, q: np.ndarray,
+                      dq: np.ndarray, turn: float) -> float:
+        """The task's heading rule: the held heading turns at `turn` rad/s (the stick's wz),
+        the yaw-rate command steers the pelvis' yaw back to it."""
+        r_pelvis, _ = self.observer.pelvis_state(quat, gyro, q, dq)
+        yaw = float(yaw_of_matrix(r_pelvis)[0])
+        if self.heading is None:
+            self.heading = yaw
+        self.heading += turn * self.policy.control_dt
+        err = math.remainder(self.heading - yaw, 2 * math.pi)
+        o = self.observer
+        return float(np.clip(o.heading_gain * err, -o.max_yaw_rate, o.max_yaw_rate))
 
     def _command(self, s: LowState | None, phase: Phase, now: float) -> LowCmd:
         p = self.policy

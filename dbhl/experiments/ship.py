@@ -25,11 +25,13 @@ from dbhl.files import atomic_path, check_writable_dir, write_json, write_text
 
 RESULTS_FILE = "RESULTS.json"
 # a setting regresses when its success rate drops by more than SUCCESS_TOL, or its MXD by more
-# than MXD_TOL (fraction, and at least MXD_MIN m), or its falls rise by more than FALLS_TOL of
-# the episodes: about one episode in 20 either way is noise at these episode counts
+# than MXD_TOL (fraction, and at least MXD_MIN m; standing: its drift grows by that much), or
+# its falls rise by more than FALLS_TOL of the episodes: about one episode in 20 either way is
+# noise at these episode counts
 SUCCESS_TOL = 0.05
 MXD_TOL, MXD_MIN = 0.05, 0.05
 FALLS_TOL = 0.05
+DRIFT_SUITES = ("stand",)  # at a zero command the x-displacement is drift: less is better
 REQUIRED = tuple(suite(full=False))  # what a shipped policy must have been evaluated on
 
 
@@ -47,7 +49,11 @@ def compare(new: dict[str, Any], old: dict[str, Any]) -> list[dict[str, Any]]:
             worse = []
             if m["success_rate"] < o["success_rate"] - SUCCESS_TOL:
                 worse.append("success")
-            if m["mxd"] < o["mxd"] - max(MXD_TOL * abs(o["mxd"]), MXD_MIN):
+            tol = max(MXD_TOL * abs(o["mxd"]), MXD_MIN)
+            if name in DRIFT_SUITES:
+                if abs(m["mxd"]) > abs(o["mxd"]) + tol:
+                    worse.append("drift")
+            elif m["mxd"] < o["mxd"] - tol:
                 worse.append("MXD")
             if m.get("falls", 0) - o.get("falls", 0) > FALLS_TOL * n_eps:
                 worse.append("falls")
