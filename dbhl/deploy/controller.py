@@ -276,26 +276,24 @@ class Controller:
         gyro = np.array(s.gyroscope, dtype=np.float64)[None]
         self.last_velocity_command = self.velocity_command(s)
         if self.cfg.heading_hold:
-            self.last_velocity_command[2] = self._heading_rate(quat, gyro, q, dq,
-                                                               self.last_velocity_command[2])
+            self.last_velocity_command = self._heading_hold(quat, gyro, q, dq,
+                                                            self.last_velocity_command)
         obs = self.observer.observe(q, dq, quat, gyro, self.last_velocity_command[None],
                                     self.last_action)
         self.last_obs = obs[0]
         self.last_action = self.policy.act(obs).astype(np.float64)
         return self.policy.targets(self.last_action)[0]
 
-    def _heading_rate(self, quat: np.ndarray, gyro: np.ndarray, q: np.ndarray,
-                      dq: np.ndarray, turn: float) -> float:
-        """The task's heading rule: the held heading turns at `turn` rad/s (the stick's wz),
-        the yaw-rate command steers the pelvis' yaw back to it."""
+    def _heading_hold(self, quat: np.ndarray, gyro: np.ndarray, q: np.ndarray,
+                      dq: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The task's heading rule (the observer's, as `dbhl eval` applies it) about the held
+        heading, which turns at the command's wz (the stick's)."""
         r_pelvis, _ = self.observer.pelvis_state(quat, gyro, q, dq)
-        yaw = float(yaw_of_matrix(r_pelvis)[0])
         if self.heading is None:
-            self.heading = yaw
-        self.heading += turn * self.policy.control_dt
-        err = math.remainder(self.heading - yaw, 2 * math.pi)
-        o = self.observer
-        return float(np.clip(o.heading_gain * err, -o.max_yaw_rate, o.max_yaw_rate))
+            self.heading = float(yaw_of_matrix(r_pelvis)[0])
+        self.heading += float(command[2]) * self.policy.control_dt
+        return self.observer.heading_command(command[0], r_pelvis, lateral=command[1:2],
+                                             heading=self.heading)[0]
 
     def _command(self, s: LowState | None, phase: Phase, now: float) -> LowCmd:
         p = self.policy

@@ -134,10 +134,11 @@ class Observer:
         return r_pelvis, w_pelvis
 
     def heading_command(self, speed: np.ndarray, r_pelvis: np.ndarray,
-                        lateral: np.ndarray | None = None) -> np.ndarray:
-        """[v_x, v_y, yaw rate] with the task's rule: yaw rate = clip(gain * wrap(0 - yaw))."""
+                        lateral: np.ndarray | None = None, heading: float = 0.0) -> np.ndarray:
+        """[v_x, v_y, yaw rate] with the task's rule: yaw rate = clip(gain * wrap(heading -
+        yaw)); the task's heading is the +x axis (0)."""
         yaw = yaw_of_matrix(r_pelvis)
-        err = np.remainder(-yaw + math.pi, 2 * math.pi) - math.pi
+        err = np.remainder(heading - yaw + math.pi, 2 * math.pi) - math.pi
         wz = np.clip(self.heading_gain * err, -self.max_yaw_rate, self.max_yaw_rate)
         vy = np.zeros_like(wz) if lateral is None else lateral
         return np.stack([np.broadcast_to(speed, wz.shape), vy, wz], axis=-1)
