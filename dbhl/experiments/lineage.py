@@ -142,7 +142,9 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     last = record["segments"][-1]
     if notes:
         last["notes"] = notes
-    if evaluate and (_lacking(last, full) or "tracking" not in last):
+    run_suite = evaluate and _lacking(last, full)
+    run_tracking = evaluate and "tracking" not in last
+    if run_suite or run_tracking:
         if not (policy_dir / "policy.json").is_file():
             raise DbhlError(f"{str(policy_dir)!r} holds no exported policy (policy.json)")
         contract = json.loads((policy_dir / "policy.json").read_text())
@@ -151,12 +153,12 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
             raise DbhlError(f"{policy_dir / 'policy.json'} is iteration {it}, the newest "
                             f"segment ends at {last['end_iteration']}: export it first")
         log(f"evaluating iteration {it} ({last['end_env_steps']:,} env steps)")
-    if evaluate and _lacking(last, full):
+    if run_suite:
         # an evaluated segment keeps its figures; settings added to the suite since are run
         last["eval"] = evaluate_suite(policy_dir, episodes, full=full, log=log,
                                       done=last.get("eval"))
         last["milestones"] = {"walks": walks(last["eval"]), "narrow": narrow(last["eval"])}
-    if evaluate and "tracking" not in last:
+    if run_tracking:
         from dbhl.eval.tracking import format_speed_map, speed_map
 
         last["tracking"] = speed_map(policy_dir, episodes=episodes or 4)
@@ -194,15 +196,19 @@ def markdown_tables(record: dict[str, Any]) -> str:
         if not ev:
             continue
         cells = [_cell(ev.get(k)) for k in ("walk", "walk_0.3", "walk_10ms")]
-        cells.append("; ".join(f"{m.get('falls')}/{m.get('episodes')} falls, drift "
-                               f"{m['mxd']:.2f} m" for m in
-                               ev.get("stand", {}).get("settings", {}).values()) or "—")
+        cells.append(stand_summary(ev["stand"]) if "stand" in ev else "—")
         cells += [_cell(ev.get(k), falls=True) for k in ("narrow", "narrow_30", "realworld")]
         speeds = {r["command"]: r["speed"] for r in seg.get("tracking", {}).get("rows", [])}
         cells.append(" / ".join("—" if speeds.get(c) is None else f"{speeds[c]:.2f}"
                                 for c in (0.3, 0.5)) if speeds else "—")
         evals.append(f"| {i} | {seg['end_env_steps'] / 1e6:.2f}M | " + " | ".join(cells) + " |")
     return "\n".join(train) + "\n\n" + "\n".join(evals) + "\n"
+
+
+def stand_summary(entry: dict[str, Any]) -> str:
+    """Standing at a zero command: falls, and the x-displacement as what it is there, drift."""
+    return "; ".join(f"{m.get('falls', 0)}/{m.get('episodes', '?')} falls, drift {m['mxd']:.2f} m"
+                     for m in entry["settings"].values())
 
 
 def _cell(entry: dict[str, Any] | None, falls: bool = False) -> str:

@@ -20,7 +20,15 @@ from pathlib import Path
 from typing import Any
 
 from dbhl.errors import DbhlError
-from dbhl.experiments.lineage import LINEAGE_FILE, NARROW_BARS, WALK_BAR, narrow, suite, walks
+from dbhl.experiments.lineage import (
+    LINEAGE_FILE,
+    NARROW_BARS,
+    WALK_BAR,
+    narrow,
+    stand_summary,
+    suite,
+    walks,
+)
 from dbhl.files import atomic_path, check_writable_dir, write_json, write_text
 
 RESULTS_FILE = "RESULTS.json"
@@ -83,11 +91,6 @@ def _fmt(metrics: dict[str, Any], names: dict[str, str]) -> str:
                      for k, m in metrics["settings"].items())
 
 
-def _stand(metrics: dict[str, Any]) -> str:
-    return ", ".join(f"{m.get('falls', 0)}/{m.get('episodes', '?')} falls, drift (MXD) "
-                     f"{m['mxd']:.2f} m" for m in metrics["settings"].values())
-
-
 def milestone_details(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """The demo's milestone lines, composed from the suite's figures."""
     names = {"planar_1.00": "open ground", "flat_1.00": "flat 1.0 m path",
@@ -97,7 +100,7 @@ def milestone_details(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
             f"fall standing. 0.5 m/s: {_fmt(results['walk'], names)}; 0.3 m/s: "
             f"{_fmt(results['walk_0.3'], names)}; 0.5 m/s with 10 ms latency and ±0.02 rad "
             f"start noise: {_fmt(results['walk_10ms'], names)}; zero command 25 s: "
-            f"{_stand(results['stand'])} (training simulator, pushes off)")
+            f"{stand_summary(results['stand'])} (training simulator, pushes off)")
     nar = (f"needs flat 0.35 m >= {NARROW_BARS['narrow']}, 0.30 m >= "
            f"{NARROW_BARS['narrow_30']}, real-world track >= {NARROW_BARS['realworld']}. "
            f"With the paper's pushes (0.3 m/s, 25 s, dt 0.002 x 10): "
@@ -140,6 +143,7 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
     """Copy the lineage's export to `to` with its RESULTS.json and TRAINING.md; refuse a
     regression against the policy already in `to` unless `accept_regression` says why."""
     lineage_dir, to = Path(lineage_dir), Path(to)
+    name = _lineage_name(lineage_dir)
     record_path = lineage_dir / LINEAGE_FILE
     if not record_path.is_file():
         raise DbhlError(f"{str(lineage_dir)!r} has no {LINEAGE_FILE} (run `dbhl lineage` first)")
@@ -164,8 +168,8 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
     old_path = to / RESULTS_FILE
     old = _read_json(old_path) if old_path.is_file() else None
     if old is not None:
-        _evaluate_missing(to, old, results, record if old.get("lineage") ==
-                          _lineage_name(lineage_dir) else {"segments": []}, log)
+        _evaluate_missing(to, old, results,
+                          record if old.get("lineage") == name else {"segments": []}, log)
     rows = compare(results, old.get("eval", {})) if old else []
     if rows:
         log(f"against the shipped iteration {old.get('iteration')} "
@@ -177,7 +181,6 @@ def ship(lineage_dir: str | os.PathLike, to: str | os.PathLike, *,
                         "Ship it anyway only with --accept-regression 'REASON' (kept in "
                         f"{RESULTS_FILE})")
     to.mkdir(parents=True, exist_ok=True)
-    name = _lineage_name(lineage_dir)
     # shipping the iteration already shipped refreshes its results; it replaces nothing
     same = old is not None and old.get("lineage") == name and \
         old.get("iteration") == last["end_iteration"]
