@@ -79,7 +79,7 @@ def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *
         for name, (cfg, track) in suite(episodes, full=stage).items():
             if name in results:
                 continue
-            results[name] = _metrics(evaluate(policy_dir, cfg, track=track, progress=False))
+            results[name] = report_metrics(evaluate(policy_dir, cfg, track=track, progress=False))
             log(f"  {name}: {_short(results[name])}")
     return results
 
@@ -91,7 +91,8 @@ def setting_metrics(report: dict) -> dict[str, dict[str, Any]]:
             for terrain, by_width in report["results"].items() for width, m in by_width.items()}
 
 
-def _metrics(report: dict) -> dict[str, Any]:
+def report_metrics(report: dict) -> dict[str, Any]:
+    """What a suite entry keeps of an evaluation report: its sim and per-setting figures."""
     return {"sim": report["sim"], "settings": setting_metrics(report)}
 
 

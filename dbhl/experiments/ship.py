@@ -25,6 +25,7 @@ from dbhl.experiments.lineage import (
     NARROW_BARS,
     WALK_BAR,
     narrow,
+    report_metrics,
     stand_summary,
     suite,
     walks,
@@ -208,7 +209,6 @@ def _evaluate_missing(policy_dir: Path, old: dict[str, Any], results: dict[str, 
     shipped): taken from the lineage record when a segment of it ends at the shipped iteration
     and has them, else evaluated on the shipped policy with the same settings and seeds."""
     from dbhl.eval.evaluate import evaluate
-    from dbhl.experiments.lineage import setting_metrics
 
     configs = suite(full=True)
     old_eval = old.setdefault("eval", {})
@@ -226,8 +226,7 @@ def _evaluate_missing(policy_dir: Path, old: dict[str, Any], results: dict[str, 
         if episodes:
             cfg = replace(cfg, episodes=int(episodes))
         log(f"the shipped policy has no {name!r} evaluation: running it")
-        report = evaluate(policy_dir, cfg, track=track, progress=False)
-        old_eval[name] = {"sim": report["sim"], "settings": setting_metrics(report)}
+        old_eval[name] = report_metrics(evaluate(policy_dir, cfg, track=track, progress=False))
 
 
 def _read_json(path: Path) -> dict[str, Any]:
