@@ -74,6 +74,30 @@ def test_level_zero_scales_penalties_randomization_and_commands():
     assert not torch.equal(env.sim.qvel, qvel)
 
 
+def test_forward_on_paths_gives_path_worlds_forward_commands_and_planar_the_full_range():
+    from dbhl.task.config import CommandConfig
+
+    env = _env(n=64, training=False, commands=CommandConfig(forward_on_paths=True))
+    ids = torch.arange(env.num_envs)
+    env.env_levels[:] = ids % env.terrain.num_rows  # every level, every column
+    env.env_cols[:] = ids % env.terrain.num_cols
+    kinds = env.terrain.kinds[env.env_levels.numpy(), env.env_cols.numpy()]
+    planar = torch.as_tensor(kinds == "planar")
+    assert planar.any() and (~planar).any()
+    env.cfg = replace(env.cfg, curriculum=replace(env.cfg.curriculum, enabled=False))
+    env._reset(ids)  # levels kept (no curriculum step): commands drawn for these tiles
+    vx, vy = env.command[:, 0], env.command[:, 1]
+    assert (vx[~planar] >= 0).all() and (vy[~planar] == 0).all()
+    assert vx[~planar].max() > 0.5  # the forward part of the range is still drawn
+    lo, hi = env.cfg.commands.vx
+    assert (vx[planar] < 0).any() and (vy[planar] != 0).all()  # open ground: the paper's
+    assert (vx >= lo).all() and (vx <= hi).all()
+    paper = _env(n=64, training=False)
+    paper.env_levels[:], paper.env_cols[:] = env.env_levels, env.env_cols
+    paper._reset(ids)
+    assert (paper.command[~planar, 1] != 0).all()  # the default: every tile the full range
+
+
 def test_evaluation_env_and_disabled_curriculum_run_the_paper_task():
     for env in (_env(training=False), _env(training_curriculum=TrainingCurriculumConfig(
             enabled=False))):

@@ -348,3 +348,86 @@ def test_version_comes_from_the_package_metadata(capsys):
         main(["--version"])
     assert stop.value.code == 0
     assert capsys.readouterr().out.strip() == f"dbhl {version('dbhl')}"
+
+
+def test_a_fork_starts_where_its_source_stands_with_the_changed_task(tmp_path, capsys):
+    run = TrainingRun.start(_tiny_settings(track=None, max_iterations=2), tmp_path / "src")
+    run.train(progress=False, export=False)
+    run.env.env_levels[:] = torch.arange(8) % 3
+    run.runner.save_run()
+    source_files = {p.name: p.read_bytes() for p in (tmp_path / "src").iterdir() if p.is_file()}
+    argv = ["train", "--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "fork"),
+            "--env.commands.forward_on_paths", "true", "--max-iterations", "3", "--no-export"]
+    assert main(argv) == 0
+    assert "forked src at iteration 2" in capsys.readouterr().out
+    fork = TrainingRun.resume(tmp_path / "fork", write=False)
+    assert fork.completed_iterations == 3 and fork.task_cfg.commands.forward_on_paths
+    assert not TrainingRun.resume(tmp_path / "src", write=False).task_cfg.commands.\
+        forward_on_paths
+    recipe = json.loads((tmp_path / "fork" / "run.json").read_text())
+    assert recipe["forked_from"] == {"run": "src", "checkpoint": "model_2.pt", "iteration": 2,
+                                     "env_steps": 2 * 8 * 4,
+                                     "changed": {"commands.forward_on_paths": "true"}}
+    first = json.loads((tmp_path / "fork" / "segments.json").read_text())[0]
+    assert (first["start_iteration"], first["end_iteration"]) == (2, 3)
+    assert load_checkpoint(latest_checkpoint(tmp_path / "fork"))["infos"]["tot_timesteps"] == \
+        3 * 8 * 4  # the source's steps counted on, not again
+    # the source run is untouched, and a resume of the fork keeps its origin
+    assert {p.name: p.read_bytes() for p in (tmp_path / "src").iterdir() if p.is_file()} == \
+        source_files
+    assert main(["train", "--resume", str(tmp_path / "fork"), "--max-iterations", "4",
+                 "--no-export"]) == 0
+    assert json.loads((tmp_path / "fork" / "run.json").read_text())["forked_from"] == \
+        recipe["forked_from"]
+    from dbhl.experiments.lineage import update_lineage
+
+    record = update_lineage(tmp_path / "fork", evaluate=False, log=lambda *_: None)
+    assert record["forked_from"] == recipe["forked_from"]  # the record says where it began
+    assert [s["start_iteration"] for s in record["segments"]] == [2, 3]
+
+
+@pytest.mark.parametrize("extra, message", [
+    ([], "at least one --env"),
+    (["--env.commands.forward_on_paths", "maybe"], "--env override"),
+    (["--env.commands.forward_on_paths", "true", "--seed", "3"], "drop --seed"),
+    (["--env.commands.forward_on_paths", "true", "--learner.algorithm.gamma", "0.9"],
+     "drop --learner.*"),
+])
+def test_bad_fork_input_is_one_line(extra, message, tmp_path, capsys):
+    run = TrainingRun.start(_tiny_settings(max_iterations=1), tmp_path / "src")
+    run.train(progress=False, export=False)
+    capsys.readouterr()
+    assert main(["train", "--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "f"),
+                 *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "f").exists()
+    assert main(["train", "--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "src"),
+                 "--env.commands.forward_on_paths", "true"]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+
+
+def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tmp_path, capsys):
+    from dbhl.experiments.episodes import episode_census
+
+    run = TrainingRun.start(_tiny_settings(track=None, max_iterations=1), tmp_path / "r")
+    run.train(progress=False, export=False)
+    run.env.env_levels[:] = 2
+    run.env.restore_training_level(1.0)  # the paper's full command ranges
+    run.runner.save_run()
+    census = episode_census(tmp_path / "r", steps=150, log=lambda *_: None)
+    assert census["training_level"] == 1.0 and census["episodes"] >= 8
+    everything = census["groups"]["all"][0]
+    assert everything["episodes"] == census["episodes"]
+    # an untrained actor falls before it walks anywhere: every ended episode is a fall on
+    # level 2 that walked less than half its command asked, so the curriculum moves it down
+    assert everything["time_out"] == 0 and everything["up"] == 0
+    assert everything["down"] > 0.5
+    falls = ("tilt", "off_path", "height", "body_contact", "unstable")
+    assert max(everything[k] for k in falls) > 0
+    # commands were drawn at s = 1 (not at the s = 0 the env was built with): lateral ones too
+    lateral = {r["name"]: r["episodes"] for r in census["groups"]["command |v_y| (m/s)"]}
+    assert sum(lateral.get(k, 0) for k in ("0.05-0.1", "0.1+")) > 0
+    assert sum(r["episodes"] for r in census["groups"]["tile"]) == census["episodes"]
+    assert main(["episodes", str(tmp_path / "r"), "--steps", "0"]) == 2
+    assert "--steps 0" in capsys.readouterr().err

@@ -74,6 +74,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="ship although some setting got worse; REASON is kept in RESULTS.json")
     sh.set_defaults(func=ship)
 
+    ep = sub.add_parser(
+        "episodes", help="why a run's training episodes end, by command, tile and level",
+        description="Load a run (or checkpoint) as a resume would, restart every world's "
+        "episode at the run's training level, step its deterministic actor and tabulate the "
+        "ended episodes by forward and lateral command, tile kind and terrain level: length, "
+        "distance walked, share of each termination reason and of terrain-level moves up and "
+        "down (dbhl.experiments.episodes).")
+    ep.add_argument("run", metavar="RUN_OR_CHECKPOINT")
+    ep.add_argument("--steps", type=int, default=1000,
+                    help="control steps (default 1000: 20 s, every world ends one episode)")
+    ep.add_argument("--json", default=None, metavar="FILE", help="also write the census here")
+    ep.set_defaults(func=episodes)
+
 
 def experiment(args: argparse.Namespace) -> int:
     from dbhl.experiments import ABLATIONS, ExperimentConfig, quick_config, run_experiment
@@ -162,4 +175,19 @@ def lineage(args: argparse.Namespace) -> int:
     print(f"{len(record['segments'])} segments, {record['env_steps']:,} env steps; newest: "
           f"iterations {last['start_iteration']}-{last['end_iteration']}, milestones "
           f"{last.get('milestones', {})}")
+    return 0
+
+
+def episodes(args: argparse.Namespace) -> int:
+    from dbhl.experiments.episodes import episode_census, format_census
+    from dbhl.files import check_writable_dir, write_json
+
+    if args.steps < 1:
+        raise DbhlError(f"--steps {args.steps}; allowed: >= 1")
+    if args.json:
+        check_writable_dir(Path(args.json).parent, "the directory of --json")
+    census = episode_census(args.run, steps=args.steps)
+    print(format_census(census))
+    if args.json:
+        write_json(args.json, census)
     return 0

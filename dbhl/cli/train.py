@@ -30,6 +30,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--run-dir", default=None, help="default: runs/<task>/<date_time>")
     t.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
                    help="continue a run from its newest checkpoint (or the one given)")
+    t.add_argument("--fork", default=None, metavar="RUN_OR_CHECKPOINT",
+                   help="a new run (--run-dir) that starts where this run or checkpoint stands "
+                   "(networks, optimizer, steps, curriculum) with its config changed by the "
+                   "--env.<path> VALUE options: a task change tried on a trained policy")
     t.add_argument("--device", default=None, help="cpu (default) or cuda[:i]")
     t.add_argument("--backend", default=None,
                    help="simulator: cpu (mujoco.batch, default) or warp")
@@ -82,7 +86,22 @@ def train(args: argparse.Namespace) -> int:
     if args.max_iterations is not None and args.max_iterations < 1:
         raise DbhlError(f"--max-iterations {args.max_iterations} is out of range; allowed: an "
                         "integer >= 1 (the run's total)")
-    if args.resume:
+    if args.fork:
+        given = [flag for flag, v in (("--resume", args.resume), ("--num-envs", args.num_envs),
+                                      ("--value-heads", args.value_heads), ("--seed", args.seed),
+                                      ("--backend", args.backend)) if v is not None]
+        given += ["--learner.*"] if overrides["learner"] else []
+        if given:
+            raise DbhlError(f"--fork keeps the source run's worlds, seed, backend and learner; "
+                            f"drop {', '.join(given)} (--env.* changes the task)")
+        if not args.run_dir:
+            raise DbhlError("--fork needs --run-dir: the new run's directory")
+        run = TrainingRun.fork(args.fork, args.run_dir, overrides["env"],
+                               max_iterations=args.max_iterations,
+                               max_minutes=args.max_minutes, device=args.device)
+        say(f"forked {run.forked_from['run']} at iteration {run.completed_iterations} into "
+            f"{run.run_dir} ({', '.join(f'{k}={v}' for k, v in overrides['env'].items())})")
+    elif args.resume:
         given = [flag for flag, v in (("--num-envs", args.num_envs), ("--run-dir", args.run_dir),
                                       ("--value-heads", args.value_heads), ("--seed", args.seed),
                                       ("--backend", args.backend)) if v is not None]

@@ -50,6 +50,7 @@ BACKENDS = ("cpu", "warp")
 BEFORE_KEY: dict[str, Any] = {
     "env.rewards.air_time_mode": "touchdown",  # legged_gym's touch-down term came first
     "env.training_curriculum.enabled": False,  # no training curriculum: the task at s = 1
+    "env.commands.forward_on_paths": False,  # every tile drew from the full command range
 }
 # keys only the MuJoCo Warp backend reads (its per-world allocation): nothing to say when a run
 # on the CPU backend lacks them
@@ -288,13 +289,18 @@ class TrainingRun:
 
     def __init__(self, settings: TrainSettings, run_dir: str | os.PathLike, *,
                  checkpoint: Path | None = None, recipe: TrainSettings | None = None,
-                 write: bool = True, verbose: bool = False) -> None:
+                 write: bool = True, verbose: bool = False,
+                 configs: tuple[Any, dict[str, Any]] | None = None,
+                 forked_from: dict[str, Any] | None = None) -> None:
         from dbhl.task.env import DbhlEnv
 
         self.settings = settings
         self.run_dir = Path(run_dir)
         self.rank, world = distributed_rank()
-        if checkpoint is None:
+        self.forked_from = forked_from
+        if configs is not None:  # a fork: the source's configs, changed
+            self.task_cfg, self.train_cfg = configs
+        elif checkpoint is None:
             self.task_cfg, learner = build_configs(settings)
             self.train_cfg = learner.to_rsl_rl()
             _check_learner(self.train_cfg)
@@ -327,6 +333,10 @@ class TrainingRun:
         if checkpoint is not None:
             self.runner.load(str(checkpoint))
             self.runner.last_checkpoint = checkpoint
+        if forked_from is not None:  # where it branched off, as loaded
+            forked_from.update(iteration=self.completed_iterations,
+                               env_steps=int(self.runner.logger.tot_timesteps))
+            self.runner.last_checkpoint = None  # the source's file: never this run's own
         self._start_checkpoint = self.runner.last_checkpoint
         self._undo: dict[Path, str | None] = {}
         self._made_dirs = _missing_dirs(self.run_dir)
@@ -334,9 +344,15 @@ class TrainingRun:
             self._write_recipe(config)
 
     def _write_recipe(self, config: dict) -> None:
-        files = {self.run_dir / RUN_FILE: {"format": RUN_FORMAT,
-                                           "settings": dataclasses.asdict(self.settings)},
-                 self.run_dir / CONFIG_FILE: config}
+        recipe = {"format": RUN_FORMAT, "settings": dataclasses.asdict(self.settings)}
+        if self.forked_from is not None:
+            recipe["forked_from"] = self.forked_from
+        elif (self.run_dir / RUN_FILE).is_file():  # a resume keeps where the run came from
+            with contextlib.suppress(OSError, json.JSONDecodeError, AttributeError):
+                old = json.loads((self.run_dir / RUN_FILE).read_text()).get("forked_from")
+                if old is not None:
+                    recipe["forked_from"] = old
+        files = {self.run_dir / RUN_FILE: recipe, self.run_dir / CONFIG_FILE: config}
         known = set(self.run_dir.iterdir()) if self.run_dir.is_dir() else set()
         self._undo = {path: path.read_text() if path.is_file() else None for path in files}
         self._known_files = known
@@ -393,6 +409,44 @@ class TrainingRun:
                 changes[name] = value
         settings = dataclasses.replace(recipe, **changes)
         return cls(settings, run_dir, checkpoint=checkpoint, recipe=recipe, **kwargs)
+
+    @classmethod
+    def fork(cls, source: str | os.PathLike, run_dir: str | os.PathLike,
+             env_overrides: Mapping[str, str], *, max_iterations: int | None = None,
+             max_minutes: float | None = None, device: str | None = None,
+             **kwargs: Any) -> TrainingRun:
+        """A new run in `run_dir` that starts where `source` (a run or one of its checkpoints)
+        stands — networks, optimizer, iteration and env-step counts, terrain levels and the
+        training curriculum's s — with the source's config changed by `env_overrides`: a task
+        change tried on a trained policy, comparable at equal env steps with the source run
+        going on unchanged. run.json names the source (`forked_from`)."""
+        src_dir, checkpoint = resolve_checkpoint(source)
+        recipe = read_run(src_dir)
+        run_dir = Path(run_dir)
+        if run_dir.resolve() == src_dir.resolve() or (run_dir / RUN_FILE).exists():
+            raise DbhlError(f"{str(run_dir)!r} already holds a run; a fork needs a new "
+                            "--run-dir")
+        if not env_overrides:
+            raise DbhlError("a fork changes the task: give at least one --env.<path> VALUE "
+                            "(without one, --resume continues the run itself)")
+        task_cfg, train_cfg, notes = stored_configs(src_dir, recipe)
+        for note in notes:
+            say(f"note: {note}")
+        try:
+            task_cfg = apply_overrides(task_cfg, env_overrides)
+        except DbhlError as err:
+            raise DbhlError(f"--env override: {err}") from None
+        changes: dict[str, Any] = {
+            "max_minutes": max_minutes,
+            "env_overrides": {**recipe.env_overrides, **dict(env_overrides)}}
+        for name, value in (("max_iterations", max_iterations), ("device", device)):
+            if value is not None:
+                changes[name] = value
+        settings = dataclasses.replace(recipe, **changes)
+        forked_from = {"run": src_dir.resolve().name, "checkpoint": checkpoint.name,
+                       "changed": dict(env_overrides)}
+        return cls(settings, run_dir, checkpoint=checkpoint, recipe=recipe,
+                   configs=(task_cfg, train_cfg), forked_from=forked_from, **kwargs)
 
     @property
     def completed_iterations(self) -> int:

@@ -54,6 +54,11 @@ class CommandConfig:
     vy: tuple[float, float] = (-0.2, 0.2)
     heading_gain: float = 0.5  # yaw rate = clip(gain * heading error, ±max)
     max_yaw_rate: float = 1.0
+    # True: worlds on a path tile (flat, slope, stairs) draw forward commands only — v_x from
+    # the range's non-negative part, v_y = 0 — and planar tiles keep the full range. A blind
+    # robot asked to side-step on a 0.3 m path can only step off it, and those episodes move
+    # the terrain curriculum down whatever the path's width (docs/task.md). False: the paper's.
+    forward_on_paths: bool = False
 
     def __post_init__(self) -> None:
         _check_pair("commands.vx", self.vx)

@@ -147,6 +147,7 @@ class DbhlEnv(VecEnv):
         if not cfg.curriculum.enabled and rows > 1:  # evaluation on a grid: every level
             self.env_levels = torch.randint(0, rows, (n,), generator=self.gen, device=device)
         self.env_origins = self.origins[self.env_levels, self.env_cols]
+        self._path_tiles = torch.as_tensor(self.terrain.kinds != "planar", device=self.device)
         self.home_qpos = torch.as_tensor(home_qpos(self.model, cfg.robot), **f32)
 
         # ---- rewards ----
@@ -230,7 +231,10 @@ class DbhlEnv(VecEnv):
             self._log_episodes(reset_ids, int(unstable.sum()), reasons)
             self.curriculum.episodes_ended(int(self.episode_length_buf[reset_ids].sum()),
                                            len(reset_ids))
+            ended = self._ended_episodes(reset_ids, reasons)
             self._reset(reset_ids)
+            ended["level_move"] = self.env_levels[reset_ids] - ended["level"]
+            self.extras["ended"] = ended
             self._refresh(reset_ids)
         if self.curriculum.step():
             self._apply_curriculum()
@@ -311,8 +315,8 @@ class DbhlEnv(VecEnv):
         return terminated, time_out & ~terminated, reasons
 
     # ------------------------------------------------------------------ resets
-    def _reset(self, ids: torch.Tensor) -> None:
-        if self.cfg.curriculum.enabled and self.terrain.num_rows > 1:
+    def _reset(self, ids: torch.Tensor, move_levels: bool = True) -> None:
+        if move_levels and self.cfg.curriculum.enabled and self.terrain.num_rows > 1:
             self._update_levels(ids)
         self.env_origins[ids] = self.origins[self.env_levels[ids], self.env_cols[ids]]
         n = len(ids)
@@ -326,8 +330,12 @@ class DbhlEnv(VecEnv):
         self.randomizer.reset(ids.to(self.randomizer.device))
         self.sim.reset(ids.cpu(), qpos.cpu(), qvel.cpu(), ctrl.cpu())
         vx, vy = self.command_ranges
-        lo = torch.tensor([vx[0], vy[0]], **f32)
-        hi = torch.tensor([vx[1], vy[1]], **f32)
+        lo = torch.tensor([vx[0], vy[0]], **f32).repeat(n, 1)
+        hi = torch.tensor([vx[1], vy[1]], **f32).repeat(n, 1)
+        if self.cfg.commands.forward_on_paths:
+            on_path = self._path_tiles[self.env_levels[ids], self.env_cols[ids]]
+            lo[on_path] = torch.tensor([max(vx[0], 0.0), 0.0], **f32)
+            hi[on_path] = torch.tensor([max(vx[1], 0.0), 0.0], **f32)
         self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
         self.command[ids, 2] = 0.0
         for buf in (self.actions, self.last_actions, self.last_last_actions, self.air_time,
@@ -355,6 +363,26 @@ class DbhlEnv(VecEnv):
         levels[top] = torch.randint(0, rows, (int(top.sum()),), generator=self.gen,
                                     device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
+
+    def _ended_episodes(self, ids: torch.Tensor, reasons: dict[str, torch.Tensor]
+                        ) -> dict[str, torch.Tensor | dict[str, torch.Tensor]]:
+        """What each ending episode was asked and did (`extras["ended"]`, for
+        dbhl.experiments.episodes): its command, tile, length, distance from the spawn and
+        why it ended; `level_move` (+1 / 0 / -1) is added once the terrain curriculum moved it."""
+        walked = torch.linalg.norm(self.state.base_pos[ids, :2] - self.env_origins[ids, :2], dim=1)
+        return {"ids": ids, "command": self.command[ids, :2].clone(),
+                "level": self.env_levels[ids].clone(), "column": self.env_cols[ids].clone(),
+                "length_s": self.episode_length_buf[ids].to(self.dtype) * self.dt,
+                "walked": walked, "reasons": {k: v[ids] for k, v in reasons.items()}}
+
+    def restart_episodes(self) -> None:
+        """Every world starts a new episode now, on its current level, with a command drawn at
+        the current training level s (a resumed run's first episodes were drawn before its s
+        was restored)."""
+        ids = torch.arange(self.num_envs, device=self.device)
+        self._reset(ids, move_levels=False)  # no episode was run: no level earned or lost
+        self._refresh(ids)
+        self._obs = self.observations.compute(self.state, reset_ids=ids)
 
     def _log_episodes(self, ids: torch.Tensor, unstable: int,
                       reasons: dict[str, torch.Tensor]) -> None:
