@@ -83,12 +83,13 @@ def test_segments_then_record_then_resume(tmp_path):
 
 
 def test_milestones_from_results():
-    def res(sr, falls=0):
-        return {"settings": {"x_1.00": {"success_rate": sr, "mxd": 4.0, "falls": falls}}}
-    good = {"walk": res(0.95), "walk_0.3": res(0.9), "stand": res(1.0)}
+    def res(sr, falls=0, mxd=4.0):
+        return {"settings": {"x_1.00": {"success_rate": sr, "mxd": mxd, "falls": falls}}}
+    good = {"walk": res(0.95), "walk_0.3": res(0.9), "stand": res(0.0, mxd=0.53)}
     assert walks(good)
     assert not walks({**good, "walk_0.3": res(0.85)})
-    assert not walks({**good, "stand": res(1.0, falls=1)})
+    assert not walks({**good, "stand": res(0.0, falls=1, mxd=0.53)})
+    assert not walks({**good, "stand": res(1.0, mxd=5.81)})  # upright, but it walked off
     assert narrow({"narrow": res(0.9), "narrow_30": res(0.8), "realworld": res(0.8)})
     assert not narrow({"narrow": res(0.9), "narrow_30": res(0.79), "realworld": res(0.8)})
 

@@ -38,6 +38,9 @@ from dbhl.learner.segments import read_segments
 
 LINEAGE_FILE = "LINEAGE.json"
 WALK_BAR = 0.9  # milestone "walks": success on open ground and the 1.0 m path at 0.3 and 0.5 m/s
+# ... and standing at a zero command: no fall, and it stays put — a policy that walks off at a
+# zero command (5.8 m in 25 s) does not stand, however upright it stays
+STAND_DRIFT = 1.0  # m, mean x-displacement in the 25 s standing episodes
 NARROW_BARS = {"narrow": 0.9, "narrow_30": 0.8, "realworld": 0.8}  # milestone "narrow"
 
 
@@ -104,13 +107,14 @@ def _short(metrics: dict) -> str:
 
 def walks(results: dict[str, Any]) -> bool:
     """Milestone 1: >= 0.9 on open ground and the 1.0 m path at 0.5 and 0.3 m/s; no fall
-    standing at a zero command."""
+    standing at a zero command and at most STAND_DRIFT of drift."""
     for name in ("walk", "walk_0.3"):
         if name not in results or any(m["success_rate"] < WALK_BAR
                                       for m in results[name]["settings"].values()):
             return False
     stand = results.get("stand", {}).get("settings", {})
-    return bool(stand) and all(m.get("falls", 1) == 0 for m in stand.values())
+    return bool(stand) and all(m.get("falls", 1) == 0 and abs(m["mxd"]) <= STAND_DRIFT
+                               for m in stand.values())
 
 
 def narrow(results: dict[str, Any]) -> bool:
@@ -163,6 +167,7 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
         # an evaluated segment keeps its figures; settings added to the suite since are run
         last["eval"] = evaluate_suite(policy_dir, episodes, full=full, log=log,
                                       done=last.get("eval"))
+    if "eval" in last:  # from the stored figures, by today's bars
         last["milestones"] = {"walks": walks(last["eval"]), "narrow": narrow(last["eval"])}
     if run_tracking:
         from dbhl.eval.tracking import format_speed_map, speed_map

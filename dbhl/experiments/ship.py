@@ -23,6 +23,7 @@ from dbhl.errors import DbhlError
 from dbhl.experiments.lineage import (
     LINEAGE_FILE,
     NARROW_BARS,
+    STAND_DRIFT,
     WALK_BAR,
     narrow,
     report_metrics,
@@ -98,7 +99,8 @@ def milestone_details(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
              "flat_0.35": "flat 0.35 m", "flat_0.30": "flat 0.30 m"}
     names |= {k: "real-world track" for k in results["realworld"]["settings"]}
     walk = (f"needs >= {WALK_BAR} on open ground and the 1.0 m path at 0.3 and 0.5 m/s and no "
-            f"fall standing. 0.5 m/s: {_fmt(results['walk'], names)}; 0.3 m/s: "
+            f"fall and at most {STAND_DRIFT} m of drift standing. 0.5 m/s: "
+            f"{_fmt(results['walk'], names)}; 0.3 m/s: "
             f"{_fmt(results['walk_0.3'], names)}; 0.5 m/s with 10 ms latency and ±0.02 rad "
             f"start noise: {_fmt(results['walk_10ms'], names)}; zero command 25 s: "
             f"{stand_summary(results['stand'])} (training simulator, pushes off)")
