@@ -110,7 +110,7 @@ def test_table1_runs_once_it_walks(monkeypatch, walking, full, table1):
     def fake(policy, cfg, track=None, progress=False):
         ran.append((cfg.terrains, cfg.latency_ms, track))
         sr = 1.0 if walking else 0.0
-        return {"sim": {}, "results": {"x": {"1.00": {"success_rate": sr, "mxd": 5.0,
+        return {"sim": {}, "results": {"x": {"1.00": {"success_rate": sr, "mxd": 0.5,
                                                      "falls": 0, "episodes": 1}}}}
 
     monkeypatch.setattr(ev, "evaluate", fake)
