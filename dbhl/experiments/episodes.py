@@ -41,6 +41,7 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
     actor = run.runner.get_inference_policy(device=str(env.device))
     # s stays the run's: the census measures the policy at one training level
     env.curriculum.cfg = replace(env.curriculum.cfg, enabled=False)
+    env.report_ended = True
     env.restart_episodes()
     log(f"iteration {run.completed_iterations}: {env.num_envs} worlds, training level s "
         f"{env.curriculum.level:.2f}, terrain level {env.mean_terrain_level:.2f}; {steps} steps")

@@ -24,7 +24,6 @@ of "walks" and "narrow" a segment's evaluation reached.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 from dataclasses import replace
@@ -138,10 +137,10 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
     if not (run_dir / "run.json").is_file():
         raise DbhlError(f"{str(run_dir)!r} is not a dbhl run directory (no run.json)")
     record = _read(record_path)
-    with contextlib.suppress(OSError, json.JSONDecodeError, AttributeError):
-        origin = json.loads((run_dir / "run.json").read_text()).get("forked_from")
-        if origin is not None:  # a fork: its first segment starts from another lineage's
-            record["forked_from"] = origin
+    from dbhl.learner.run import forked_from_of  # the learner (torch) only when recording
+
+    if (origin := forked_from_of(run_dir)) is not None:  # its first segment: another's
+        record["forked_from"] = origin
     known = {(s["start_iteration"], s["end_iteration"]) for s in record["segments"]}
     for seg in read_segments(run_dir):
         if (seg["start_iteration"], seg["end_iteration"]) not in known:

@@ -281,6 +281,14 @@ def read_run(run_dir: str | os.PathLike) -> TrainSettings:
         raise DbhlError(f"{path} is corrupt ({err})") from err
 
 
+def forked_from_of(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """Where a forked run began (`run.json`'s `forked_from`); None for any other run or where
+    run.json cannot be read (read_run reports that)."""
+    with contextlib.suppress(OSError, json.JSONDecodeError, AttributeError):
+        return json.loads((Path(run_dir) / RUN_FILE).read_text()).get("forked_from")
+    return None
+
+
 class TrainingRun:
     """The env, the runner and the run directory of one training run.
 
@@ -347,11 +355,8 @@ class TrainingRun:
         recipe = {"format": RUN_FORMAT, "settings": dataclasses.asdict(self.settings)}
         if self.forked_from is not None:
             recipe["forked_from"] = self.forked_from
-        elif (self.run_dir / RUN_FILE).is_file():  # a resume keeps where the run came from
-            with contextlib.suppress(OSError, json.JSONDecodeError, AttributeError):
-                old = json.loads((self.run_dir / RUN_FILE).read_text()).get("forked_from")
-                if old is not None:
-                    recipe["forked_from"] = old
+        elif (origin := forked_from_of(self.run_dir)) is not None:  # a resume keeps it
+            recipe["forked_from"] = origin
         files = {self.run_dir / RUN_FILE: recipe, self.run_dir / CONFIG_FILE: config}
         known = set(self.run_dir.iterdir()) if self.run_dir.is_dir() else set()
         self._undo = {path: path.read_text() if path.is_file() else None for path in files}

@@ -148,6 +148,8 @@ class DbhlEnv(VecEnv):
             self.env_levels = torch.randint(0, rows, (n,), generator=self.gen, device=device)
         self.env_origins = self.origins[self.env_levels, self.env_cols]
         self._path_tiles = torch.as_tensor(self.terrain.kinds != "planar", device=self.device)
+        # extras["ended"] per ending episode (dbhl.experiments.episodes); training needs none
+        self.report_ended = False
         self.home_qpos = torch.as_tensor(home_qpos(self.model, cfg.robot), **f32)
 
         # ---- rewards ----
@@ -231,10 +233,11 @@ class DbhlEnv(VecEnv):
             self._log_episodes(reset_ids, int(unstable.sum()), reasons)
             self.curriculum.episodes_ended(int(self.episode_length_buf[reset_ids].sum()),
                                            len(reset_ids))
-            ended = self._ended_episodes(reset_ids, reasons)
+            ended = self._ended_episodes(reset_ids, reasons) if self.report_ended else None
             self._reset(reset_ids)
-            ended["level_move"] = self.env_levels[reset_ids] - ended["level"]
-            self.extras["ended"] = ended
+            if ended is not None:
+                ended["level_move"] = self.env_levels[reset_ids] - ended["level"]
+                self.extras["ended"] = ended
             self._refresh(reset_ids)
         if self.curriculum.step():
             self._apply_curriculum()
@@ -351,7 +354,7 @@ class DbhlEnv(VecEnv):
         command asked -> down; past the last level -> a random level."""
         if not hasattr(self, "state"):
             return
-        walked = torch.linalg.norm(self.state.base_pos[ids, :2] - self.env_origins[ids, :2], dim=1)
+        walked = self._walked(ids)
         tile_length = self.terrain.tile_size[0]
         up = walked > 0.5 * tile_length
         asked = torch.linalg.norm(self.command[ids, :2], dim=1) * self.cfg.terminations.\
@@ -364,16 +367,19 @@ class DbhlEnv(VecEnv):
                                     device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
 
+    def _walked(self, ids: torch.Tensor) -> torch.Tensor:
+        """Horizontal distance of worlds `ids` from their spawn (the curriculum's measure)."""
+        return torch.linalg.norm(self.state.base_pos[ids, :2] - self.env_origins[ids, :2], dim=1)
+
     def _ended_episodes(self, ids: torch.Tensor, reasons: dict[str, torch.Tensor]
                         ) -> dict[str, torch.Tensor | dict[str, torch.Tensor]]:
         """What each ending episode was asked and did (`extras["ended"]`, for
         dbhl.experiments.episodes): its command, tile, length, distance from the spawn and
         why it ended; `level_move` (+1 / 0 / -1) is added once the terrain curriculum moved it."""
-        walked = torch.linalg.norm(self.state.base_pos[ids, :2] - self.env_origins[ids, :2], dim=1)
         return {"ids": ids, "command": self.command[ids, :2].clone(),
                 "level": self.env_levels[ids].clone(), "column": self.env_cols[ids].clone(),
                 "length_s": self.episode_length_buf[ids].to(self.dtype) * self.dt,
-                "walked": walked, "reasons": {k: v[ids] for k, v in reasons.items()}}
+                "walked": self._walked(ids), "reasons": {k: v[ids] for k, v in reasons.items()}}
 
     def restart_episodes(self) -> None:
         """Every world starts a new episode now, on its current level, with a command drawn at
