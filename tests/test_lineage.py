@@ -82,6 +82,27 @@ def test_segments_then_record_then_resume(tmp_path):
     assert [int(r.split(",")[0]) for r in log[1:]] == [0, 1, 2, 3, 4]
 
 
+def test_training_log_has_one_row_per_iteration_without_wall_clock_tags(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from dbhl.learner.curves import read_scalars, write_log_csv
+
+    with SummaryWriter(str(tmp_path)) as w:
+        for it in range(3):
+            w.add_scalar("Train/mean_reward", float(it), it)
+        w.add_scalar("Train/mean_reward/time", 7.0, 500)  # rsl_rl: step = wall seconds
+    path = write_log_csv(tmp_path, steps_per_iteration=10)
+    rows = path.read_text().splitlines()
+    assert rows[0] == "iteration,env_steps,Train/mean_reward"
+    assert rows[1:] == ["0,10,0", "1,20,1", "2,30,2"]
+    # a log written before carries the wall-clock column: read without it
+    path.write_text("iteration,env_steps,Train/mean_reward,Train/mean_reward/time\n"
+                    "0,10,0,\n500,5010,,7\n")
+    for f in tmp_path.glob("events.out.tfevents.*"):
+        f.unlink()
+    assert read_scalars(tmp_path) == {"Train/mean_reward": {0: 0.0}}
+
+
 def test_milestones_from_results():
     def res(sr, falls=0, mxd=4.0):
         return {"settings": {"x_1.00": {"success_rate": sr, "mxd": mxd, "falls": falls}}}

@@ -136,6 +136,20 @@ def test_track_names_and_spawn():
         np.testing.assert_array_equal(t.origins[0, 0], [0.0, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("name", ["flat_0.35", "stairs_0.25", "realworld", "planar"])
+def test_evaluation_tiles_end_in_ground_a_fast_walker_does_not_leave(name):
+    from dbhl.eval.evaluate import setting_terrain
+    from dbhl.eval.settings import EvalConfig
+
+    t = setting_terrain("planar", 1.0, EvalConfig()) if name == "planar" else make_track(name)
+    q = TerrainQueries(t, dtype=torch.float64)
+    # 25 s at 1.2 m/s from the spawn (x = 0) is 30 m: solid ground at z = 0 all the way
+    xs = torch.arange(8.6, 30.0, 0.1, dtype=torch.float64)
+    h = q.height(torch.stack([xs, torch.zeros_like(xs)], -1)).numpy()
+    np.testing.assert_allclose(h, 0.0, atol=1e-12)
+    assert h.min() > t.pit_floor_z
+
+
 @pytest.mark.parametrize("name,width", [("flat_0.25", 0.25), ("slope_0.30", 0.30),
                                         ("stairs_0.35", 0.35), ("realworld", 0.25)])
 def test_track_width(name, width):

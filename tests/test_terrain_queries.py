@@ -170,12 +170,12 @@ def _polygon_signed_distance(poly: np.ndarray, xy: np.ndarray) -> np.ndarray:
 def test_edge_distance_matches_polygon(name, half_w):
     track = make_track(name)
     # The dumbbell outline written out by hand: platforms 1.6 wide on x in [-0.5, 0.5] and
-    # [8.5, 9.5], the path between them.
+    # [8.5, 39.5] (the evaluation tile's long end platform), the path between them.
     poly = np.array([(-0.5, -0.8), (0.5, -0.8), (0.5, -half_w), (8.5, -half_w), (8.5, -0.8),
-                     (9.5, -0.8), (9.5, 0.8), (8.5, 0.8), (8.5, half_w), (0.5, half_w),
+                     (39.5, -0.8), (39.5, 0.8), (8.5, 0.8), (8.5, half_w), (0.5, half_w),
                      (0.5, 0.8), (-0.5, 0.8)])
     rng = np.random.default_rng(5)
-    xy = np.stack([rng.uniform(-1.0, 10.0, 20_000), rng.uniform(-1.2, 1.2, 20_000)], -1)
+    xy = np.stack([rng.uniform(-1.0, 40.0, 20_000), rng.uniform(-1.2, 1.2, 20_000)], -1)
     xy = np.concatenate([xy, np.stack([rng.uniform(-0.5, 9.5, 5000),
                                        rng.uniform(-0.3, 0.3, 5000)], -1)])
     ed = TerrainQueries(track, dtype=torch.float64).edge_distance(torch.as_tensor(xy)).numpy()

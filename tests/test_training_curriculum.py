@@ -98,6 +98,28 @@ def test_forward_on_paths_gives_path_worlds_forward_commands_and_planar_the_full
     assert (paper.command[~planar, 1] != 0).all()  # the default: every tile the full range
 
 
+def test_stand_share_gives_that_share_of_worlds_a_zero_command_on_every_tile():
+    from dbhl.task.config import CommandConfig
+
+    env = _env(n=256, training=False, commands=CommandConfig(stand_share=0.5,
+                                                             forward_on_paths=True))
+    ids = torch.arange(env.num_envs)
+    env.env_levels[:] = ids % env.terrain.num_rows
+    env.env_cols[:] = ids % env.terrain.num_cols
+    env.cfg = replace(env.cfg, curriculum=replace(env.cfg.curriculum, enabled=False))
+    env._reset(ids)
+    zero = (env.command[:, :2] == 0).all(dim=1)
+    # 256 Bernoulli(0.5) draws: outside 0.3-0.7 has probability < 1e-10
+    assert 0.3 < zero.float().mean() < 0.7
+    kinds = env.terrain.kinds[env.env_levels.numpy(), env.env_cols.numpy()]
+    planar = torch.as_tensor(kinds == "planar")
+    assert zero[planar].any() and zero[~planar].any()  # planar and path tiles both stand
+    assert (env.command[~zero, 0] != 0).all()  # the others keep their drawn command
+    with pytest.raises(DbhlError, match="commands.stand_share"):
+        CommandConfig(stand_share=1.5)
+    assert CommandConfig().stand_share == 0.0  # the paper's task: no extra zero commands
+
+
 def test_evaluation_env_and_disabled_curriculum_run_the_paper_task():
     for env in (_env(training=False), _env(training_curriculum=TrainingCurriculumConfig(
             enabled=False))):

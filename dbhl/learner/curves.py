@@ -28,6 +28,9 @@ TERMS = ("lin_vel_tracking", "zmp", "angular_momentum", "alive", "termination",
 # what `write_log_csv` keeps by default: the curves, the termination reasons, the critic
 LOG_PREFIXES = ("Train/", "Curriculum/", "Episode/", "Episode_Termination/", "Episode_Reward/",
                 "Perf/", "Loss/", "Policy/", "Value/total", "Return/total", "Sim/")
+# rsl_rl also logs Train/* against wall-clock seconds as "<tag>/time": those steps are seconds,
+# not iterations, so they stay out of the per-iteration log
+WALL_CLOCK_SUFFIX = "/time"
 
 
 def read_scalars(run_dir: str | os.PathLike) -> dict[str, dict[int, float]]:
@@ -60,7 +63,7 @@ def read_log_csv(path: str | os.PathLike) -> dict[str, dict[int, float]]:
                 it = int(row.pop("iteration"))
                 row.pop("env_steps", None)
                 for tag, value in row.items():
-                    if tag and value not in (None, ""):
+                    if tag and value not in (None, "") and not tag.endswith(WALL_CLOCK_SUFFIX):
                         out.setdefault(tag, {})[it] = float(value)
     except (KeyError, TypeError, ValueError) as err:
         raise DbhlError(f"{str(path)!r} is not a training log (iteration, env_steps, tags...: "
@@ -79,7 +82,8 @@ def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PR
     from dbhl.files import atomic_path
 
     run_dir = Path(run_dir)
-    scalars = {t: v for t, v in read_scalars(run_dir).items() if t.startswith(prefixes)}
+    scalars = {t: v for t, v in read_scalars(run_dir).items()
+               if t.startswith(prefixes) and not t.endswith(WALL_CLOCK_SUFFIX)}
     if steps_per_iteration is None:
         cfg = json.loads((run_dir / "config.json").read_text())
         steps_per_iteration = cfg["env"]["num_envs"] * cfg["learner"]["num_steps_per_env"]

@@ -59,10 +59,15 @@ class CommandConfig:
     # robot asked to side-step on a 0.3 m path can only step off it, and those episodes move
     # the terrain curriculum down whatever the path's width (docs/task.md). False: the paper's.
     forward_on_paths: bool = False
+    # share of episodes, on every tile, whose command is exactly zero (Isaac Lab's
+    # rel_standing_envs): a uniform v_x range asks a forward-only path world to stand in few
+    # episodes, and a policy trained so walks on at a zero command (docs/results.md)
+    stand_share: float = 0.0
 
     def __post_init__(self) -> None:
         _check_pair("commands.vx", self.vx)
         _check_pair("commands.vy", self.vy)
+        check_range("commands.stand_share", self.stand_share, 0.0, 1.0)
         check_range("commands.max_yaw_rate", self.max_yaw_rate, 0.0, 100.0)
 
 

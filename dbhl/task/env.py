@@ -340,6 +340,9 @@ class DbhlEnv(VecEnv):
             lo[on_path] = torch.tensor([max(vx[0], 0.0), 0.0], **f32)
             hi[on_path] = torch.tensor([max(vx[1], 0.0), 0.0], **f32)
         self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
+        if self.cfg.commands.stand_share > 0:
+            stand = torch.rand(n, generator=self.gen, **f32) < self.cfg.commands.stand_share
+            self.command[ids[stand], :2] = 0.0
         self.command[ids, 2] = 0.0
         for buf in (self.actions, self.last_actions, self.last_last_actions, self.air_time,
                     self.contact_time, self.episode_vx, self.prev_base_vel, self.prev_qd):

@@ -24,6 +24,8 @@ from dbhl.files import save_figure
 from dbhl.terrain.queries import TerrainQueries  # noqa: E402
 from dbhl.terrain.terrain import Terrain  # noqa: E402
 
+SINGLE_VIEW_LENGTH = 12.0  # m of a single track drawn: the course and the platforms' starts
+
 _PIT_COLOUR = "#2b2b30"
 _BAND = 0.25  # sloped pieces are drawn as bands this long (m), each coloured by its height
 _DX = 0.01  # profile sampling step (m)
@@ -72,11 +74,12 @@ def _profile(q: TerrainQueries, x0: float, x1: float, y: float) -> tuple[np.ndar
 def _draw_single(terrain: Terrain, q: TerrainQueries, norm: Normalize,
                  title: str) -> plt.Figure:
     fig, (ax_top, ax_side) = plt.subplots(2, 1, figsize=(12, 5.5), constrained_layout=True)
-    coll = _top_view(ax_top, terrain, norm)
+    x0, x1 = terrain.bounds[:2]
+    x1 = min(x1, x0 + SINGLE_VIEW_LENGTH)  # an evaluation tile's long end platform: its start
+    coll = _top_view(ax_top, terrain, norm, xlim=(x0, x1))
     fig.colorbar(coll, ax=[ax_top, ax_side], label="surface height (m)", shrink=0.6)
     ax_top.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=8, frameon=False)
     ax_top.set_title(f"{title}: top view (white: walkway edges; dark: pit)")
-    x0, x1 = terrain.bounds[:2]
     yc = terrain.origins[0, 0, 1]
     xs, zs = _profile(q, x0, x1, yc)
     ax_side.fill_between(xs, terrain.pit_floor_z, zs, color="tab:orange", alpha=0.5, lw=0)

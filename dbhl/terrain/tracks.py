@@ -2,7 +2,8 @@
 
 flat/slope/stairs at the paper's hard setting (gradient 0.2; steps 0.08 high, 0.30 deep) and
 widths 0.25/0.30/0.35 m, 8 m of narrow section; and `realworld`, a 0.25 m wide course of a ramp,
-a bridge, stairs down and a flat run.
+a bridge, stairs down and a flat run. Each ends in a long platform (EVAL_TILE): a policy that
+crosses the course keeps walking on solid ground, so a fall is never the tile's end.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from collections.abc import Callable
 from functools import partial
 
 from dbhl.errors import check_choice
-from dbhl.terrain.config import SubTerrainParams
+from dbhl.terrain.config import SubTerrainParams, TileConfig
 from dbhl.terrain.narrow import Flat, NarrowSection, Ramp, Stairs
 from dbhl.terrain.terrain import Terrain, make_single
 
@@ -20,6 +21,10 @@ HARD_SLOPE = 0.2
 HARD_STEP_HEIGHT = 0.08
 HARD_STEP_TREAD = 0.30
 NARROW_LENGTH = 8.0
+# The training grid's 10 m tile with the end platform grown to 31 m: 40 m of tile, more than
+# 25 s at 1.2 m/s from the spawn. With the 1 m end platform a policy walking 0.5 m/s for 20 s
+# stepped off the tile's end into the pit, and the evaluation counted a fall.
+EVAL_TILE = TileConfig(tile_length=40.0, end_platform_length=31.0)
 
 REALWORLD = NarrowSection(
     width=0.25,
@@ -40,14 +45,14 @@ def narrow_track(kind: str, width: float, *, slope: float = HARD_SLOPE,
     return make_single(SubTerrainParams(
         kind=kind, width=width, slope=slope if kind == "slope" else 0.0,
         step_height=step_height if kind == "stairs" else 0.0, step_tread=HARD_STEP_TREAD,
-        narrow_length=NARROW_LENGTH))
+        narrow_length=NARROW_LENGTH), EVAL_TILE)
 
 
 TRACKS: dict[str, Callable[[], Terrain]] = {
     f"{kind}_{width:.2f}": partial(narrow_track, kind, width)
     for kind in ("flat", "slope", "stairs") for width in TRACK_WIDTHS
 }
-TRACKS["realworld"] = partial(make_single, REALWORLD)
+TRACKS["realworld"] = partial(make_single, REALWORLD, EVAL_TILE)
 
 
 def track_names() -> list[str]:
