@@ -29,7 +29,7 @@ TERMS = ("lin_vel_tracking", "zmp", "angular_momentum", "alive", "termination",
 LOG_PREFIXES = ("Train/", "Curriculum/", "Episode/", "Episode_Termination/", "Episode_Reward/",
                 "Perf/", "Loss/", "Policy/", "Value/total", "Return/total", "Sim/")
 # rsl_rl also logs Train/* against wall-clock seconds as "<tag>/time": those steps are seconds,
-# not iterations, so they stay out of the per-iteration log
+# not iterations, so the readers below leave them out
 WALL_CLOCK_SUFFIX = "/time"
 
 
@@ -48,6 +48,8 @@ def read_scalars(run_dir: str | os.PathLike) -> dict[str, dict[int, float]]:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
         acc.Reload()
         for tag in acc.Tags()["scalars"]:
+            if tag.endswith(WALL_CLOCK_SUFFIX):
+                continue
             out.setdefault(tag, {}).update({e.step: e.value for e in acc.Scalars(tag)})
     return out
 
@@ -82,8 +84,7 @@ def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PR
     from dbhl.files import atomic_path
 
     run_dir = Path(run_dir)
-    scalars = {t: v for t, v in read_scalars(run_dir).items()
-               if t.startswith(prefixes) and not t.endswith(WALL_CLOCK_SUFFIX)}
+    scalars = {t: v for t, v in read_scalars(run_dir).items() if t.startswith(prefixes)}
     if steps_per_iteration is None:
         cfg = json.loads((run_dir / "config.json").read_text())
         steps_per_iteration = cfg["env"]["num_envs"] * cfg["learner"]["num_steps_per_env"]

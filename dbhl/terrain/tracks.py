@@ -9,6 +9,7 @@ crosses the course keeps walking on solid ground, so a fall is never the tile's 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 
 from dbhl.errors import check_choice
@@ -21,10 +22,12 @@ HARD_SLOPE = 0.2
 HARD_STEP_HEIGHT = 0.08
 HARD_STEP_TREAD = 0.30
 NARROW_LENGTH = 8.0
-# The training grid's 10 m tile with the end platform grown to 31 m: 40 m of tile, more than
-# 25 s at 1.2 m/s from the spawn. With the 1 m end platform a policy walking 0.5 m/s for 20 s
+# The training grid's tile with its end platform 30 m longer (10 -> 40 m of tile, more than 25 s
+# at 1.2 m/s from the spawn). With the 1 m end platform a policy walking 0.5 m/s for 20 s
 # stepped off the tile's end into the pit, and the evaluation counted a fall.
-EVAL_TILE = TileConfig(tile_length=40.0, end_platform_length=31.0)
+_TRAIN_TILE = TileConfig()
+EVAL_TILE = replace(_TRAIN_TILE, tile_length=_TRAIN_TILE.tile_length + 30.0,
+                    end_platform_length=_TRAIN_TILE.end_platform_length + 30.0)
 
 REALWORLD = NarrowSection(
     width=0.25,
