@@ -40,8 +40,9 @@ def test_every_default_reward_term_has_a_weight_and_a_function():
     assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
     assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
     # Table III: 3 task + 8 gait + 9 regularization, all on; + alive (off) and termination
-    assert len(DEFAULT_WEIGHTS) == 22
-    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["alive"]
+    # + path_offset (not in the paper, off)
+    assert len(DEFAULT_WEIGHTS) == 23
+    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["path_offset", "alive"]
     assert DEFAULT_WEIGHTS["termination"] < 0
 
 
@@ -64,6 +65,36 @@ def test_collision_term_counts_body_contacts():
     s = env.reader.read(env.sim)
     counts = rewards.collision(env._reward_context(s))
     assert counts[0] == 0 and counts[1] >= 1
+
+
+def test_path_offset_is_measured_from_the_path_centreline_the_terrain_has():
+    """Pelvis moved sideways on the 0.35 m path: the term equals the shift, and the terrain's
+    own edge distance at the pelvis is the half width minus it (independent geometry)."""
+    env = DbhlEnv(make_task_config("dbhl", num_envs=3, track="flat_0.35"))
+    q = env.sim.qpos.clone()
+    shift = torch.tensor([0.0, 0.06, -0.11])
+    q[:, 0] += 1.5  # off the start platform (the spawn is 0.5 m before the path) onto the path
+    q[:, 1] += shift
+    env.sim.reset(torch.arange(3), q, torch.zeros(3, env.model.nv))
+    s = env.reader.read(env.sim)
+    offset = rewards.path_offset(env._reward_context(s))
+    torch.testing.assert_close(offset, shift.abs(), atol=1e-5, rtol=0)
+    edge = env.queries.edge_distance(s.base_pos[:, :2])
+    torch.testing.assert_close(edge + offset, torch.full((3,), 0.175), atol=1e-4, rtol=0)
+
+
+def test_path_offset_is_zero_on_planar_tiles(env):
+    env._reset(torch.arange(N))
+    q = env.sim.qpos.clone()
+    q[:, 1] += 0.05
+    env.sim.reset(torch.arange(N), q, torch.zeros(N, env.model.nv))
+    s = env.reader.read(env.sim)
+    offset = rewards.path_offset(env._reward_context(s))
+    planar = torch.as_tensor(env.terrain.kinds[env.env_levels, env.env_cols] == "planar")
+    assert planar.any() and (~planar).any()  # both kinds among the 16 worlds
+    assert (offset[planar] == 0).all()
+    torch.testing.assert_close(offset[~planar], torch.full((int((~planar).sum()),), 0.05),
+                               atol=1e-5, rtol=0)
 
 
 def test_unstable_worlds_are_reset_and_counted(env):

@@ -431,3 +431,41 @@ def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tm
     assert sum(r["episodes"] for r in census["groups"]["tile"]) == census["episodes"]
     assert main(["episodes", str(tmp_path / "r"), "--steps", "0"]) == 2
     assert "--steps 0" in capsys.readouterr().err
+
+
+def test_a_fork_that_adds_a_reward_term_grows_a_value_head_and_keeps_the_others(tmp_path):
+    """The source's config.json predates the term (no path_offset weight): the fork may still
+    switch it on; the critic's other heads and their Adam moments come over by name, the new
+    head starts at V = 0 with zero moments, and the fork trains."""
+    run = TrainingRun.start(_tiny_settings(max_iterations=2), tmp_path / "src")
+    run.train(progress=False, export=False)
+    config = json.loads((tmp_path / "src" / "config.json").read_text())
+    del config["env"]["rewards"]["weights"]["path_offset"]
+    (tmp_path / "src" / "config.json").write_text(json.dumps(config))
+    source = load_checkpoint(latest_checkpoint(tmp_path / "src"))
+    fork = TrainingRun.fork(tmp_path / "src", tmp_path / "fork",
+                            {"rewards.weights.path_offset": "-2.0"}, max_iterations=3)
+    alg = fork.runner.alg
+    old, new = source["reward_names"], list(alg.reward_names)
+    assert alg.regrown_heads == (["path_offset"], [])
+    assert "path_offset" not in old and set(new) == {*old, "path_offset"}
+    _, layer = alg._output_layer()
+    saved_w = source["critic_state_dict"]["mlp.4.weight"]  # 32, 32 hidden: the third Linear
+    assert saved_w.shape[0] == len(old) == layer.weight.shape[0] - 1
+    for i, name in enumerate(new):
+        row = layer.weight.detach()[i]
+        if name == "path_offset":
+            assert (row == 0).all() and layer.bias.detach()[i] == 0
+        else:
+            torch.testing.assert_close(row, saved_w[old.index(name)])
+    moments = alg.optimizer.state[layer.weight]
+    assert moments["exp_avg"].shape == layer.weight.shape
+    assert (moments["exp_avg_sq"][new.index("path_offset")] == 0).all()
+    assert moments["exp_avg_sq"][new.index(old[0])].abs().sum() > 0
+    fork.train(progress=False, export=False)
+    trained = load_checkpoint(latest_checkpoint(tmp_path / "fork"))
+    assert trained["reward_names"] == new and trained["iter"] == 3
+    # a resume is no fork: a checkpoint with other heads stays an error
+    with pytest.raises(DbhlError, match="value heads"):
+        TrainingRun.resume(tmp_path / "src" / "model_2.pt", write=False).runner.load(
+            str(latest_checkpoint(tmp_path / "fork")))

@@ -101,6 +101,9 @@ def train(args: argparse.Namespace) -> int:
                                max_minutes=args.max_minutes, device=args.device)
         say(f"forked {run.forked_from['run']} at iteration {run.completed_iterations} into "
             f"{run.run_dir} ({', '.join(f'{k}={v}' for k, v in overrides['env'].items())})")
+        if (heads := run.runner.alg.regrown_heads) is not None:
+            say(f"value heads matched by name: added {', '.join(heads[0]) or 'none'} (V = 0), "
+                f"dropped {', '.join(heads[1]) or 'none'}")
     elif args.resume:
         given = [flag for flag, v in (("--num-envs", args.num_envs), ("--run-dir", args.run_dir),
                                       ("--value-heads", args.value_heads), ("--seed", args.seed),

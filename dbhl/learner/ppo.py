@@ -84,6 +84,7 @@ class VectorPPO(PPO):
             env = cfg.pop("env", None)
             self.symmetry = MirrorSymmetry(env, critic=self.critic, **cfg)
         self.rollout_stats: dict[str, float] = {}
+        self.regrown_heads: tuple[list[str], list[str]] | None = None  # (added, dropped) on load
         self._reward_sum_error: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ rollout
@@ -201,13 +202,58 @@ class VectorPPO(PPO):
         saved["reward_names"] = list(self.reward_names)
         return saved
 
-    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool,
+             regrow_heads: bool = False) -> bool:
+        """rsl-rl's load; with `regrow_heads` (a fork whose reward terms changed) the critic's
+        output rows and their Adam moments are matched by term name: a kept term keeps its
+        head, an added one starts at V = 0 with fresh moments, a dropped one goes."""
         names = loaded_dict.get("reward_names")
         loads_critic = load_cfg is None or load_cfg.get("critic")
         if loads_critic and names is not None and tuple(names) != self.reward_names:
-            raise DbhlError(f"the checkpoint's value heads {names} differ from this run's "
-                            f"{list(self.reward_names)}")
+            if not regrow_heads or self.value_heads != "vector":
+                raise DbhlError(f"the checkpoint's value heads {names} differ from this run's "
+                                f"{list(self.reward_names)}")
+            return self._load_regrown(loaded_dict, load_cfg, strict, tuple(names))
         return super().load(loaded_dict, load_cfg, strict)
+
+    def _output_layer(self) -> tuple[str, torch.nn.Linear]:
+        """The critic's last Linear (its K value outputs), with its state_dict prefix."""
+        named = [(k, m) for k, m in self._raw_critic.named_modules()
+                 if isinstance(m, torch.nn.Linear)]
+        if not named or named[-1][1].out_features != self.num_heads:
+            raise DbhlError("the critic's last layer is not a Linear with one output per head; "
+                            "its heads cannot be matched by name")
+        return named[-1]
+
+    def _load_regrown(self, loaded_dict: dict, load_cfg: dict | None, strict: bool,
+                      names: tuple[str, ...]) -> bool:
+        prefix, layer = self._output_layer()
+        kept = [(i, names.index(k)) for i, k in enumerate(self.reward_names) if k in names]
+        new_rows = torch.tensor([i for i, _ in kept], dtype=torch.long)
+        old_rows = torch.tensor([j for _, j in kept], dtype=torch.long)
+
+        def regrown(saved: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+            out = torch.zeros_like(like)
+            out[new_rows] = saved.to(like)[old_rows]
+            return out
+
+        params = {"weight": layer.weight, "bias": layer.bias}
+        critic = dict(loaded_dict["critic_state_dict"])
+        for name, param in params.items():
+            key = f"{prefix}.{name}"
+            if key not in critic or critic[key].shape[0] != len(names):
+                raise DbhlError(f"the checkpoint's critic has no {key} with {len(names)} rows")
+            critic[key] = regrown(critic[key], param.detach())
+        result = super().load({**loaded_dict, "critic_state_dict": critic}, load_cfg, strict)
+        self.regrown_heads = ([k for k in self.reward_names if k not in names],
+                              [k for k in names if k not in self.reward_names])
+        if load_cfg is None or load_cfg.get("optimizer"):
+            for param in params.values():  # Adam's moments were loaded with the old rows
+                state = self.optimizer.state.get(param, {})
+                for moment in ("exp_avg", "exp_avg_sq"):
+                    if moment in state and state[moment].shape[0] == len(names):
+                        state[moment] = regrown(state[moment], param.detach())
+        return result
 
     # ------------------------------------------------------------------ construction
     @staticmethod

@@ -175,8 +175,14 @@ def _merged(current: Any, stored: Any, path: str, filled: list, dropped: list[st
             raise DbhlError(f"{path}: {err}") from None
     if isinstance(stored, Mapping):  # a dict of named entries (reward weights): as stored
         known = current if isinstance(current, Mapping) else {}
-        return {k: _merged(known.get(k), v, f"{path}.{k}", filled, dropped)
-                for k, v in stored.items()}
+        merged = {k: _merged(known.get(k), v, f"{path}.{k}", filled, dropped)
+                  for k, v in stored.items()}
+        # an entry added since whose default is 0 (a reward term off unless asked for) changes
+        # nothing the run did; it joins so that a fork can switch it on
+        for k, v in known.items():
+            if k not in merged and isinstance(v, float) and v == 0.0:
+                merged[k] = v
+        return merged
     if isinstance(stored, list):
         known = current if isinstance(current, tuple) else ()
         return tuple(_merged(known[i] if i < len(known) else None, v, f"{path}[{i}]", filled,
@@ -339,8 +345,8 @@ class TrainingRun:
                                                log_dir=str(self.run_dir) if write else None,
                                                device=device, verbose=verbose)
         self.write = write
-        if checkpoint is not None:
-            self.runner.load(str(checkpoint))
+        if checkpoint is not None:  # a fork may add or drop reward terms: heads by name
+            self.runner.load(str(checkpoint), regrow_heads=forked_from is not None)
             self.runner.last_checkpoint = checkpoint
         if forked_from is not None:  # where it branched off, as loaded
             forked_from.update(iteration=self.completed_iterations,

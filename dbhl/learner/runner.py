@@ -225,11 +225,13 @@ class VectorOnPolicyRunner(OnPolicyRunner):
         self.logger.save_model(path, self.completed_iterations)
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
-             map_location: str | None = None) -> dict:
+             map_location: str | None = None, regrow_heads: bool = False) -> dict:
+        """`regrow_heads`: the checkpoint's value heads may differ from this run's reward
+        terms (a fork that adds or drops a term); they are matched by name."""
         state = load_checkpoint(path, map_location=map_location or self.device)
         if strict:
             self._check_shapes(state, path, load_cfg)
-        if self.alg.load(state, load_cfg, strict):
+        if self.alg.load(state, load_cfg, strict, regrow_heads=regrow_heads):
             self.completed_iterations = int(state["iter"])
             self.current_learning_iteration = self.completed_iterations
             self._restore_run_state(state.get("infos") or {})

@@ -114,6 +114,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "feet_height": -10.0,
     "base_height": -10.0,
     "feet_edge_distance": -20.0,
+    "path_offset": 0.0,  # not in Table III; off by default (rewards.path_offset)
     # regularization
     "angular_momentum": 0.25,
     "orientation": -1.0,

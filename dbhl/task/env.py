@@ -292,7 +292,13 @@ class DbhlEnv(VecEnv):
             base_height=s.base_pos[:, 2] - base_ground, edge_distance=edge,
             zmp_distance=self._zmp.distance, angmom_base=l_base, base_acc=base_acc,
             body_vel_yaw=vel_yaw, episode_time=self.episode_length_buf.to(self.dtype) * self.dt,
-            joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time)
+            joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time,
+            path_offset=self._path_offset(s))
+
+    def _path_offset(self, s: RobotState) -> torch.Tensor:
+        """|y| of the pelvis from its tile's centreline (paths run along x), 0 on planar tiles."""
+        on_path = self._path_tiles[self.env_levels, self.env_cols]
+        return torch.abs(s.base_pos[:, 1] - self.env_origins[:, 1]) * on_path
 
     def _yaw_rate_command(self, yaw: torch.Tensor) -> torch.Tensor:
         """clip(0.5 * heading error to +x, ±1 rad/s): keep facing along the path."""

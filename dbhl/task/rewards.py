@@ -44,6 +44,7 @@ class RewardContext:
     air_time_now: torch.Tensor | None = None  # (N, 2) s since each foot left the ground (0 on it)
     contact_time: torch.Tensor | None = None  # (N, 2) s since each foot touched down (0 off it)
     terminated: torch.Tensor | None = None  # (N,) bool, the episode ends here (not a time-out)
+    path_offset: torch.Tensor | None = None  # (N,) m of pelvis off the path's centreline (0 planar)
 
 
 def _moving(ctx: RewardContext) -> torch.Tensor:
@@ -128,6 +129,14 @@ def feet_edge_distance(ctx: RewardContext) -> torch.Tensor:
     return torch.sum(short * ctx.contact, dim=1)
 
 
+def path_offset(ctx: RewardContext) -> torch.Tensor:
+    """How far the pelvis is off the centreline of its path tile (m; 0 on planar tiles). Not in
+    Table III: a blind policy stays on a narrow path only by keeping its mean lateral velocity
+    at zero, and 0.02 m/s of drift costs 0.2 % of the tracking kernel but 0.4 m over 20 s. The
+    actor cannot see the offset; the critic's height field shows the edges it is measured to."""
+    return ctx.path_offset
+
+
 # ---- regularization ----
 
 def angular_momentum(ctx: RewardContext) -> torch.Tensor:
@@ -193,10 +202,10 @@ REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn for fn in (
         lin_vel_tracking, ang_vel_tracking, low_speed,
         zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
-        base_height, feet_edge_distance,
+        base_height, feet_edge_distance, path_offset,
         angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
         torque, joint_velocity, joint_position_limit, collision, alive, termination,
     )
 }
-# paper Table III (20 terms) + alive and termination, in the learner's (value heads') order
+# paper Table III (20 terms) + path_offset, alive and termination, in the value heads' order
 DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)
