@@ -178,10 +178,10 @@ def _merged(current: Any, stored: Any, path: str, filled: list, dropped: list[st
         merged = {k: _merged(known.get(k), v, f"{path}.{k}", filled, dropped)
                   for k, v in stored.items()}
         # an entry added since whose default is 0 (a reward term off unless asked for) changes
-        # nothing the run did; it joins so that a fork can switch it on
+        # nothing the run did; it joins, filled like any other new key, so a fork can set it
         for k, v in known.items():
             if k not in merged and isinstance(v, float) and v == 0.0:
-                merged[k] = v
+                merged[k] = _filled(v, f"{path}.{k}", filled)
         return merged
     if isinstance(stored, list):
         known = current if isinstance(current, tuple) else ()

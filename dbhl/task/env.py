@@ -295,10 +295,13 @@ class DbhlEnv(VecEnv):
             joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time,
             path_offset=self._path_offset(s))
 
+    def _on_path(self, ids: torch.Tensor | slice = slice(None)) -> torch.Tensor:
+        """Whether worlds `ids` stand on a path tile (not a planar one)."""
+        return self._path_tiles[self.env_levels[ids], self.env_cols[ids]]
+
     def _path_offset(self, s: RobotState) -> torch.Tensor:
         """|y| of the pelvis from its tile's centreline (paths run along x), 0 on planar tiles."""
-        on_path = self._path_tiles[self.env_levels, self.env_cols]
-        return torch.abs(s.base_pos[:, 1] - self.env_origins[:, 1]) * on_path
+        return torch.abs(s.base_pos[:, 1] - self.env_origins[:, 1]) * self._on_path()
 
     def _yaw_rate_command(self, yaw: torch.Tensor) -> torch.Tensor:
         """clip(0.5 * heading error to +x, ±1 rad/s): keep facing along the path."""
@@ -342,7 +345,7 @@ class DbhlEnv(VecEnv):
         lo = torch.tensor([vx[0], vy[0]], **f32).repeat(n, 1)
         hi = torch.tensor([vx[1], vy[1]], **f32).repeat(n, 1)
         if self.cfg.commands.forward_on_paths:
-            on_path = self._path_tiles[self.env_levels[ids], self.env_cols[ids]]
+            on_path = self._on_path(ids)
             lo[on_path] = torch.tensor([max(vx[0], 0.0), 0.0], **f32)
             hi[on_path] = torch.tensor([max(vx[1], 0.0), 0.0], **f32)
         self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
