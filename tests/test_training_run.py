@@ -390,8 +390,10 @@ def test_a_fork_starts_where_its_source_stands_with_the_changed_task(tmp_path, c
     ([], "at least one --env"),
     (["--env.commands.forward_on_paths", "maybe"], "--env override"),
     (["--env.commands.forward_on_paths", "true", "--seed", "3"], "drop --seed"),
-    (["--env.commands.forward_on_paths", "true", "--learner.algorithm.gamma", "0.9"],
-     "drop --learner.*"),
+    (["--learner.actor.hidden_dims", "8,8"], "a fork may change only"),
+    (["--learner.algorithm.value_heads", "single"], "a fork may change only"),
+    (["--learner.algorithm.entropy_coef", "-1"], "--learner override"),
+    (["--learner.algorithm.schedule", "cosine"], "--learner override"),
 ])
 def test_bad_fork_input_is_one_line(extra, message, tmp_path, capsys):
     run = TrainingRun.start(_tiny_settings(max_iterations=1), tmp_path / "src")
@@ -405,6 +407,39 @@ def test_bad_fork_input_is_one_line(extra, message, tmp_path, capsys):
     assert main(["train", "--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "src"),
                  "--env.commands.forward_on_paths", "true"]) == 2
     assert "already holds a run" in capsys.readouterr().err
+
+
+def test_a_fork_may_change_the_ppo_update_and_keeps_the_networks(tmp_path, capsys):
+    """A learner-only fork (entropy, a fixed rate): the networks and optimizer state are the
+    source's, the optimizer runs at the asked rate from the first update, config.json and
+    run.json say what changed, and a resume of the fork keeps it."""
+    run = TrainingRun.start(_tiny_settings(max_iterations=2), tmp_path / "src")
+    run.train(progress=False, export=False)
+    source = load_checkpoint(latest_checkpoint(tmp_path / "src"))
+    argv = ["train", "--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "fork"),
+            "--learner.algorithm.entropy_coef", "0", "--learner.algorithm.schedule", "fixed",
+            "--learner.algorithm.learning_rate", "2.5e-4", "--max-iterations", "3",
+            "--no-export"]
+    assert main(argv) == 0
+    assert "learner.algorithm.entropy_coef=0" in capsys.readouterr().out
+    fork = TrainingRun.resume(tmp_path / "fork", write=False)
+    alg = fork.runner.alg
+    assert (alg.entropy_coef, alg.schedule) == (0.0, "fixed")
+    assert set(alg._raw_actor.state_dict()) == set(source["actor_state_dict"])
+    config = json.loads((tmp_path / "fork" / "config.json").read_text())["learner"]
+    assert config["algorithm"]["entropy_coef"] == 0.0
+    assert config["algorithm"]["learning_rate"] == 2.5e-4
+    assert config["actor"] == json.loads((tmp_path / "src" / "config.json").read_text())[
+        "learner"]["actor"]
+    recipe = json.loads((tmp_path / "fork" / "run.json").read_text())
+    assert recipe["forked_from"]["changed"] == {
+        "learner.algorithm.entropy_coef": "0", "learner.algorithm.schedule": "fixed",
+        "learner.algorithm.learning_rate": "2.5e-4"}
+    # the fork's iteration ran at the asked rate, not at the source's adapted one (a fixed
+    # schedule never sets the optimizer's rate itself)
+    rates = [[g["lr"] for g in c["optimizer_state_dict"]["param_groups"]]
+             for c in (source, load_checkpoint(latest_checkpoint(tmp_path / "fork")))]
+    assert rates[1] == [2.5e-4] and rates[0] != [2.5e-4]
 
 
 def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tmp_path, capsys):

@@ -33,7 +33,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--fork", default=None, metavar="RUN_OR_CHECKPOINT",
                    help="a new run (--run-dir) that starts where this run or checkpoint stands "
                    "(networks, optimizer, steps, curriculum) with its config changed by the "
-                   "--env.<path> VALUE options: a task change tried on a trained policy")
+                   "--env.<path> VALUE options (the task) and/or --learner.algorithm.<key> "
+                   "VALUE (PPO's update: rate, schedule, entropy, epochs, clip ...): a change "
+                   "tried on a trained policy")
     t.add_argument("--device", default=None, help="cpu (default) or cuda[:i]")
     t.add_argument("--backend", default=None,
                    help="simulator: cpu (mujoco.batch, default) or warp")
@@ -90,17 +92,19 @@ def train(args: argparse.Namespace) -> int:
         given = [flag for flag, v in (("--resume", args.resume), ("--num-envs", args.num_envs),
                                       ("--value-heads", args.value_heads), ("--seed", args.seed),
                                       ("--backend", args.backend)) if v is not None]
-        given += ["--learner.*"] if overrides["learner"] else []
         if given:
-            raise DbhlError(f"--fork keeps the source run's worlds, seed, backend and learner; "
-                            f"drop {', '.join(given)} (--env.* changes the task)")
+            raise DbhlError(f"--fork keeps the source run's worlds, seed, backend and networks; "
+                            f"drop {', '.join(given)} (--env.* changes the task, "
+                            "--learner.algorithm.* the update)")
         if not args.run_dir:
             raise DbhlError("--fork needs --run-dir: the new run's directory")
         run = TrainingRun.fork(args.fork, args.run_dir, overrides["env"],
+                               learner_overrides=overrides["learner"],
                                max_iterations=args.max_iterations,
                                max_minutes=args.max_minutes, device=args.device)
+        changed = run.forked_from["changed"]
         say(f"forked {run.forked_from['run']} at iteration {run.completed_iterations} into "
-            f"{run.run_dir} ({', '.join(f'{k}={v}' for k, v in overrides['env'].items())})")
+            f"{run.run_dir} ({', '.join(f'{k}={v}' for k, v in changed.items())})")
         if (heads := run.runner.alg.regrown_heads) is not None:
             say(f"value heads matched by name: added {', '.join(heads[0]) or 'none'} (V = 0), "
                 f"dropped {', '.join(heads[1]) or 'none'}")

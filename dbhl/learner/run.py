@@ -35,7 +35,7 @@ from typing import Any
 from dbhl.errors import DbhlError, check_choice, check_range
 from dbhl.files import write_json, write_text
 from dbhl.learner.checkpoint import resolve_checkpoint
-from dbhl.learner.config import VALUE_HEADS, LearnerConfig, default_learner_config
+from dbhl.learner.config import VALUE_HEADS, LearnerConfig, PpoConfig, default_learner_config
 from dbhl.learner.runner import VectorOnPolicyRunner, distributed_rank, say
 from dbhl.overrides import apply_overrides
 
@@ -236,6 +236,37 @@ def _fill_notes(filled: Iterable[tuple[str, str, bool]], dropped: list[str], *, 
     return notes
 
 
+# PPO settings a fork may change: none of them changes a network, the storage or what a
+# checkpoint holds (epochs, mini-batches, the rate and its schedule, the loss coefficients)
+FORKABLE_LEARNER_KEYS: tuple[str, ...] = (
+    "num_learning_epochs", "num_mini_batches", "clip_param", "gamma", "lam", "value_loss_coef",
+    "entropy_coef", "learning_rate", "max_grad_norm", "use_clipped_value_loss", "schedule",
+    "desired_kl", "normalize_advantage_per_mini_batch")
+
+
+def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> dict[str, Any]:
+    """The stored rsl-rl dict with `algorithm.<key>` overrides applied, checked by `PpoConfig`
+    (types and ranges) as a new run's would be."""
+    if not overrides:
+        return train_cfg
+    keys = {}
+    for path in overrides:
+        head, _, key = path.partition(".")
+        if head != "algorithm" or key not in FORKABLE_LEARNER_KEYS:
+            raise DbhlError(f"--learner.{path}: a fork may change only "
+                            f"{', '.join('algorithm.' + k for k in FORKABLE_LEARNER_KEYS)} "
+                            "(the networks and the storage stay the source's)")
+        keys[key] = overrides[path]
+    stored = train_cfg["algorithm"]
+    known = {f.name for f in dataclasses.fields(PpoConfig)}
+    try:
+        ppo = apply_overrides(PpoConfig(**{k: v for k, v in stored.items() if k in known}),
+                              keys)
+    except (DbhlError, TypeError) as err:
+        raise DbhlError(f"--learner override: {err}") from None
+    return {**train_cfg, "algorithm": {**stored, **{k: getattr(ppo, k) for k in keys}}}
+
+
 def _check_learner(train_cfg: Mapping[str, Any]) -> None:
     """What rsl-rl would otherwise fail on with a traceback deep in the runner's construction."""
     from rsl_rl.utils.utils import resolve_callable
@@ -349,6 +380,12 @@ class TrainingRun:
             self.runner.load(str(checkpoint), regrow_heads=forked_from is not None)
             self.runner.last_checkpoint = checkpoint
         if forked_from is not None:  # where it branched off, as loaded
+            if "learner.algorithm.learning_rate" in forked_from["changed"]:
+                # the optimizer came with the source's current rate; the fork asked for another
+                rate = float(self.train_cfg["algorithm"]["learning_rate"])
+                self.runner.alg.learning_rate = rate
+                for group in self.runner.alg.optimizer.param_groups:
+                    group["lr"] = rate
             forked_from.update(iteration=self.completed_iterations,
                                env_steps=int(self.runner.logger.tot_timesteps))
             self.runner.last_checkpoint = None  # the source's file: never this run's own
@@ -424,23 +461,28 @@ class TrainingRun:
 
     @classmethod
     def fork(cls, source: str | os.PathLike, run_dir: str | os.PathLike,
-             env_overrides: Mapping[str, str], *, max_iterations: int | None = None,
-             max_minutes: float | None = None, device: str | None = None,
-             **kwargs: Any) -> TrainingRun:
+             env_overrides: Mapping[str, str], *,
+             learner_overrides: Mapping[str, str] | None = None,
+             max_iterations: int | None = None, max_minutes: float | None = None,
+             device: str | None = None, **kwargs: Any) -> TrainingRun:
         """A new run in `run_dir` that starts where `source` (a run or one of its checkpoints)
         stands — networks, optimizer, iteration and env-step counts, terrain levels and the
-        training curriculum's s — with the source's config changed by `env_overrides`: a task
-        change tried on a trained policy, comparable at equal env steps with the source run
-        going on unchanged. run.json names the source (`forked_from`)."""
+        training curriculum's s — with the source's config changed by `env_overrides` (the
+        task) and/or `learner_overrides` (PPO's update: `FORKABLE_LEARNER_KEYS`, which leave the
+        networks' shapes alone): a change tried on a trained policy, comparable at equal env
+        steps with the source run going on unchanged. run.json names the source
+        (`forked_from`; learner keys appear there as `learner.algorithm.<key>`)."""
         src_dir, checkpoint = resolve_checkpoint(source)
         recipe = read_run(src_dir)
         run_dir = Path(run_dir)
+        learner_overrides = dict(learner_overrides or {})
         if run_dir.resolve() == src_dir.resolve() or (run_dir / RUN_FILE).exists():
             raise DbhlError(f"{str(run_dir)!r} already holds a run; a fork needs a new "
                             "--run-dir")
-        if not env_overrides:
-            raise DbhlError("a fork changes the task: give at least one --env.<path> VALUE "
-                            "(without one, --resume continues the run itself)")
+        if not env_overrides and not learner_overrides:
+            raise DbhlError("a fork changes the task or the update: give at least one "
+                            "--env.<path> VALUE or --learner.algorithm.<key> VALUE (without "
+                            "one, --resume continues the run itself)")
         task_cfg, train_cfg, notes = stored_configs(src_dir, recipe)
         for note in notes:
             say(f"note: {note}")
@@ -448,15 +490,18 @@ class TrainingRun:
             task_cfg = apply_overrides(task_cfg, env_overrides)
         except DbhlError as err:
             raise DbhlError(f"--env override: {err}") from None
+        train_cfg = _forked_learner(train_cfg, learner_overrides)
         changes: dict[str, Any] = {
             "max_minutes": max_minutes,
-            "env_overrides": {**recipe.env_overrides, **dict(env_overrides)}}
+            "env_overrides": {**recipe.env_overrides, **dict(env_overrides)},
+            "learner_overrides": {**recipe.learner_overrides, **learner_overrides}}
         for name, value in (("max_iterations", max_iterations), ("device", device)):
             if value is not None:
                 changes[name] = value
         settings = dataclasses.replace(recipe, **changes)
         forked_from = {"run": src_dir.resolve().name, "checkpoint": checkpoint.name,
-                       "changed": dict(env_overrides)}
+                       "changed": {**dict(env_overrides),
+                                   **{f"learner.{k}": v for k, v in learner_overrides.items()}}}
         return cls(settings, run_dir, checkpoint=checkpoint, recipe=recipe,
                    configs=(task_cfg, train_cfg), forked_from=forked_from, **kwargs)
 
