@@ -40,9 +40,10 @@ def test_every_default_reward_term_has_a_weight_and_a_function():
     assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
     assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
     # Table III: 3 task + 8 gait + 9 regularization, all on; + alive (off) and termination
-    # + path_offset (not in the paper, off)
-    assert len(DEFAULT_WEIGHTS) == 23
-    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["path_offset", "alive"]
+    # + stand_still and path_offset (not in the paper, off)
+    assert len(DEFAULT_WEIGHTS) == 24
+    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["stand_still", "path_offset",
+                                                                  "alive"]
     assert DEFAULT_WEIGHTS["termination"] < 0
 
 
@@ -95,6 +96,26 @@ def test_path_offset_is_zero_on_planar_tiles(env):
     assert (offset[planar] == 0).all()
     torch.testing.assert_close(offset[~planar], torch.full((int((~planar).sum()),), 0.05),
                                atol=1e-5, rtol=0)
+
+
+def test_stand_still_is_the_pelvis_speed_while_asked_to_stand():
+    """Pelvis given a horizontal velocity through MuJoCo's free joint (world frame, the pelvis
+    yawed): at a zero command the term is that speed, whatever the yaw; below the moving
+    threshold too; at a walking command it is 0."""
+    import math
+
+    env = DbhlEnv(make_task_config("dbhl", num_envs=4, track="flat_0.35"))
+    q = env.sim.qpos.clone()
+    yaw = 0.6
+    q[:, 3:7] = torch.tensor([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    v = torch.zeros(4, env.model.nv)
+    v[:, :2] = torch.tensor([[0.12, -0.05], [0.0, 0.0], [-0.3, 0.4], [0.12, -0.05]])
+    env.sim.reset(torch.arange(4), q, v)
+    env.command[:] = torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.05, 0.0, 0.0],
+                                   [0.5, 0.0, 0.0]])
+    s = env.reader.read(env.sim)
+    term = rewards.stand_still(env._reward_context(s))
+    torch.testing.assert_close(term, torch.tensor([0.13, 0.0, 0.5, 0.0]), atol=1e-5, rtol=0)
 
 
 def test_unstable_worlds_are_reset_and_counted(env):

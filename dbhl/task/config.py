@@ -105,6 +105,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "lin_vel_tracking": 2.0,
     "ang_vel_tracking": 1.0,
     "low_speed": -0.5,
+    "stand_still": 0.0,  # not in Table III; off by default (rewards.stand_still)
     # gait
     "zmp": 0.5,
     "feet_air_time": 1.0,

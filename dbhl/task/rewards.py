@@ -71,6 +71,15 @@ def low_speed(ctx: RewardContext) -> torch.Tensor:
     return ((too_slow | wrong_way) & (torch.abs(cmd) > ctx.cfg.moving_command)).float()
 
 
+def stand_still(ctx: RewardContext) -> torch.Tensor:
+    """The pelvis's horizontal speed (m/s) while the command is to stand (below
+    `moving_command`), 0 while moving. Not in Table III: at a zero command the tracking kernel
+    exp(−v² / 0.25) costs 7 % at 0.13 m/s, so a policy that steps forward in place keeps 93 % of
+    its standing reward while it walks 3 m in 25 s; this term charges the speed linearly."""
+    speed = torch.linalg.norm(ctx.body_vel_yaw[:, :2], dim=1)
+    return speed * ~_moving(ctx)
+
+
 # ---- gait ----
 
 def zmp(ctx: RewardContext) -> torch.Tensor:
@@ -200,12 +209,13 @@ RewardFn = Callable[[RewardContext], torch.Tensor]
 # every term the env can compute, by name; baselines add theirs (dbhl.task.urg)
 REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn for fn in (
-        lin_vel_tracking, ang_vel_tracking, low_speed,
+        lin_vel_tracking, ang_vel_tracking, low_speed, stand_still,
         zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
         base_height, feet_edge_distance, path_offset,
         angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
         torque, joint_velocity, joint_position_limit, collision, alive, termination,
     )
 }
-# paper Table III (20 terms) + path_offset, alive and termination, in the value heads' order
+# paper Table III (20 terms) + stand_still, path_offset, alive and termination, in the value
+# heads' order
 DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)
