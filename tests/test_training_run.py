@@ -410,12 +410,17 @@ def test_bad_fork_input_is_one_line(extra, message, tmp_path, capsys):
 
 
 def test_a_fork_may_change_the_ppo_update_and_keeps_the_networks(tmp_path, capsys):
-    """A learner-only fork (entropy, a fixed rate): the networks and optimizer state are the
-    source's, the optimizer runs at the asked rate from the first update, config.json and
-    run.json say what changed, and a resume of the fork keeps it."""
+    """A learner-only fork (entropy, a fixed rate): it starts from the source's networks, the
+    optimizer runs at the asked rate, config.json and run.json say what changed, and a resume
+    of the fork keeps it."""
     run = TrainingRun.start(_tiny_settings(max_iterations=2), tmp_path / "src")
     run.train(progress=False, export=False)
     source = load_checkpoint(latest_checkpoint(tmp_path / "src"))
+    unwritten = TrainingRun.fork(tmp_path / "src", tmp_path / "unwritten", {},
+                                 learner_overrides={"algorithm.entropy_coef": "0"}, write=False)
+    for key, saved in source["actor_state_dict"].items():
+        assert torch.equal(unwritten.runner.alg._raw_actor.state_dict()[key], saved)
+    assert not (tmp_path / "unwritten").exists()
     argv = ["train", "--fork", str(tmp_path / "src"), "--run-dir", str(tmp_path / "fork"),
             "--learner.algorithm.entropy_coef", "0", "--learner.algorithm.schedule", "fixed",
             "--learner.algorithm.learning_rate", "2.5e-4", "--max-iterations", "3",

@@ -236,12 +236,10 @@ def _fill_notes(filled: Iterable[tuple[str, str, bool]], dropped: list[str], *, 
     return notes
 
 
-# PPO settings a fork may change: none of them changes a network, the storage or what a
-# checkpoint holds (epochs, mini-batches, the rate and its schedule, the loss coefficients)
-FORKABLE_LEARNER_KEYS: tuple[str, ...] = (
-    "num_learning_epochs", "num_mini_batches", "clip_param", "gamma", "lam", "value_loss_coef",
-    "entropy_coef", "learning_rate", "max_grad_norm", "use_clipped_value_loss", "schedule",
-    "desired_kl", "normalize_advantage_per_mini_batch")
+# PPO settings a fork may change: every PpoConfig field but the two that shape what a
+# checkpoint holds (the critic's heads, the optimizer's state)
+FORKABLE_LEARNER_KEYS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(PpoConfig) if f.name not in ("value_heads", "optimizer"))
 
 
 def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> dict[str, Any]:
@@ -258,7 +256,7 @@ def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> 
                             "(the networks and the storage stay the source's)")
         keys[key] = overrides[path]
     stored = train_cfg["algorithm"]
-    known = {f.name for f in dataclasses.fields(PpoConfig)}
+    known = (*FORKABLE_LEARNER_KEYS, "value_heads", "optimizer")
     try:
         ppo = apply_overrides(PpoConfig(**{k: v for k, v in stored.items() if k in known}),
                               keys)
