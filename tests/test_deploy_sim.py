@@ -156,7 +156,8 @@ def test_the_heading_rule_keeps_the_walk_straight():
     free, _, _ = _lockstep(SHIPPED, DeployConfig(heading_hold=False))
     yaw = [abs(rpy_of_quat(r.data.qpos[3:7])[2]) for r in (held, free)]
     assert yaw[0] < 0.3 and yaw[1] > 0.6, yaw
-    assert held.stats.x_displacement > free.stats.x_displacement + 1.0
+    lateral = [abs(float(r.data.qpos[1])) for r in (held, free)]  # off the straight line
+    assert lateral[0] < 0.3 and lateral[1] > lateral[0] + 1.0, lateral
 
 
 def test_the_former_policy_stands_the_simulated_robot_with_a_wide_range_margin():
