@@ -106,13 +106,14 @@ def test_the_shipped_policies_load_and_match_the_current_task(which):
     assert contract["actions"]["joints"] == list(env.action_joints)
     if which == "PREVIOUS":
         assert contract["source"]["iteration"] == 378 and contract["source"]["env_steps"] > 4e6
-    else:  # the lineage's: a segment of its record ends at this iteration, evaluated alike
-        record = json.loads((Path(dbhl.__file__).parents[1] / "lineage" / "dbhl" /
-                             "LINEAGE.json").read_text())
+    else:  # its lineage's: a segment of that record ends at this iteration, evaluated alike
+        results = json.loads((shipped / "RESULTS.json").read_text())
+        lineage = Path(dbhl.__file__).parents[1] / results["lineage"]
+        assert contract["source"]["run"] == lineage.name
+        record = json.loads((lineage / "LINEAGE.json").read_text())
         ends = {s["end_iteration"]: s for s in record["segments"]}
         segment = ends[contract["source"]["iteration"]]
         assert contract["source"]["env_steps"] == segment["end_env_steps"]
-        results = json.loads((shipped / "RESULTS.json").read_text())
         assert results["iteration"] == segment["end_iteration"]
         for name, entry in segment["eval"].items():
             assert results["eval"][name] == entry
