@@ -19,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parents[1]
 SHIPPED = PACKAGE / "assets" / "policies" / "dbhl"  # the lineage's policy (docs/results.md)
 PREVIOUS = PACKAGE / "assets" / "policies" / "dbhl-cpu"  # the former one, with its checkpoint
 DEMO_TRACKS = ("realworld", "flat_0.35")
-VIDEO_SPEED = 0.5  # m/s: the command the shipped policy walks at (docs/results.md)
+VIDEO_SPEED = 0.3  # m/s: the paper's evaluation command, as in the table above it
 RESULTS_FILE = "RESULTS.json"  # beside a shipped policy: its milestones, from its lineage
 
 
@@ -63,7 +63,9 @@ def demo(args: argparse.Namespace) -> int:
                   f"(run `{src.get('run', '?')}`).", ""]
     lines += _milestones(Path(policy))
     lines += ["## Sim-to-sim (native MuJoCo, dt 0.002 x 10, 25 s at a 0.3 m/s heading command)",
-              "", "| track | episodes | success (x >= 4 m) | MXD (m) | falls |", "|---|---:|---:|"
+              "", "The named tracks, pushes off (the milestones above give the paper's pushed "
+              "flat paths).", "",
+              "| track | episodes | success (x >= 4 m) | MXD (m) | falls |", "|---|---:|---:|"
               "---:|---:|"]
     cfg = EvalConfig(episodes=args.episodes)
     reports = {}
