@@ -19,7 +19,6 @@ PACKAGE = Path(__file__).resolve().parents[1]
 SHIPPED = PACKAGE / "assets" / "policies" / "dbhl"  # the lineage's policy (docs/results.md)
 PREVIOUS = PACKAGE / "assets" / "policies" / "dbhl-cpu"  # the former one, with its checkpoint
 DEMO_TRACKS = ("realworld", "flat_0.35")
-VIDEO_SPEED = 0.3  # m/s: the paper's evaluation command, as in the table above it
 RESULTS_FILE = "RESULTS.json"  # beside a shipped policy: its milestones, from its lineage
 
 
@@ -44,7 +43,7 @@ def demo(args: argparse.Namespace) -> int:
 
         choose_gl_backend()
     from dbhl.eval.evaluate import evaluate, write_outputs
-    from dbhl.eval.settings import EvalConfig
+    from dbhl.eval.settings import EvalConfig, sim_settings
     from dbhl.runtime.contract import load_policy
 
     began = time.perf_counter()
@@ -62,12 +61,14 @@ def demo(args: argparse.Namespace) -> int:
                   f"iterations, {src.get('env_steps', 0):,} env steps "
                   f"(run `{src.get('run', '?')}`).", ""]
     lines += _milestones(Path(policy))
-    lines += ["## Sim-to-sim (native MuJoCo, dt 0.002 x 10, 25 s at a 0.3 m/s heading command)",
+    cfg = EvalConfig(episodes=args.episodes)
+    sim = sim_settings(cfg.sim, contract, duration_s=cfg.duration_s, speed=cfg.speed)
+    lines += [f"## Sim-to-sim (native MuJoCo, dt {sim.timestep:g} x {sim.substeps}, "
+              f"{sim.duration_s:g} s at a {sim.speed:g} m/s heading command)",
               "", "The named tracks, pushes off (the milestones above give the paper's pushed "
               "flat paths).", "",
               "| track | episodes | success (x >= 4 m) | MXD (m) | falls |", "|---|---:|---:|"
               "---:|---:|"]
-    cfg = EvalConfig(episodes=args.episodes)
     reports = {}
     for track in DEMO_TRACKS:
         print(f"evaluating {shown} on {track} ({args.episodes} episodes) ...", flush=True)
@@ -82,7 +83,7 @@ def demo(args: argparse.Namespace) -> int:
               f"{sum(r['seconds'] for r in reports.values()):.0f} s.", ""]
     lines += _plots(reports, out)
     if not args.no_video:
-        lines += _video(policy, out)
+        lines += _video(policy, out, sim.speed)
     lines += _bench(out, args.worlds)
     lines += ["## Scene files", "",
               "- `h1_2.xml`: the H1-2 on a flat floor, keyframe `home` "
@@ -169,18 +170,18 @@ def _plots(reports: dict, out: Path) -> list[str]:
     return ["![success and MXD per track](tracks.png)", ""]
 
 
-def _video(policy: str, out: Path) -> list[str]:
+def _video(policy: str, out: Path, speed: float) -> list[str]:
     from dbhl.errors import DbhlError as Error
     from dbhl.viz.play import PlayConfig, run_play
 
     path = out / "realworld.mp4"
     try:
         res = run_play(PlayConfig(policy=policy, track="realworld", video=str(path),
-                                  seconds=12.0, speed=VIDEO_SPEED))
+                                  seconds=12.0, speed=speed))
     except Error as err:  # no offscreen GL on this machine: the report says so
         return [f"(no video: {err})", ""]
     return [f"Video: [`realworld.mp4`](realworld.mp4) — world 0 on the real-world track at "
-            f"{VIDEO_SPEED:g} m/s in the training simulator, {res.seconds:.0f} s, walked "
+            f"{speed:g} m/s in the training simulator, {res.seconds:.0f} s, walked "
             f"{res.distance_x:+.2f} m, {res.falls} falls (ZMP overlay: p_csp green, ZMP red, "
             "ZML yellow).", ""]
 

@@ -256,7 +256,7 @@ def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> 
                             "(the networks and the storage stay the source's)")
         keys[key] = overrides[path]
     stored = train_cfg["algorithm"]
-    known = (*FORKABLE_LEARNER_KEYS, "value_heads", "optimizer")
+    known = {f.name for f in dataclasses.fields(PpoConfig)}
     try:
         ppo = apply_overrides(PpoConfig(**{k: v for k, v in stored.items() if k in known}),
                               keys)
