@@ -471,6 +471,16 @@ def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tm
     assert sum(r["episodes"] for r in census["groups"]["tile"]) == census["episodes"]
     assert main(["episodes", str(tmp_path / "r"), "--steps", "0"]) == 2
     assert "--steps 0" in capsys.readouterr().err
+    # the run's own pushes kick worlds during the census; with both ranges 0 none is kicked
+    # and the census says so (the run's config on disk is untouched)
+    assert census["push"]["enabled"] and census["push"]["pushes"] > 0
+    calm = episode_census(tmp_path / "r", steps=150, push=0, angular_push=0, log=lambda *_: None)
+    assert calm["push"] == {"enabled": False, "lin_vel_xy": [0.0, 0.0], "ang_vel": [0.0, 0.0],
+                            "pushes": 0}
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["env"]["randomization"][
+        "push"]["enabled"]
+    assert main(["episodes", str(tmp_path / "r"), "--push", "-1"]) == 2
+    assert "push" in capsys.readouterr().err
 
 
 def test_a_fork_that_adds_a_reward_term_grows_a_value_head_and_keeps_the_others(tmp_path):

@@ -84,6 +84,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ep.add_argument("run", metavar="RUN_OR_CHECKPOINT")
     ep.add_argument("--steps", type=int, default=1000,
                     help="control steps (default 1000: 20 s, every world ends one episode)")
+    ep.add_argument("--push", type=float, default=None, metavar="V",
+                    help="the pushes' linear range ±V m/s for the census (default: the run's; "
+                         "scaled by the training level like training's)")
+    ep.add_argument("--angular-push", type=float, default=None, metavar="W",
+                    help="the pushes' angular range ±W rad/s (default: the run's); --push 0 "
+                         "--angular-push 0 switches the pushes off")
     ep.add_argument("--json", default=None, metavar="FILE", help="also write the census here")
     ep.set_defaults(func=episodes)
 
@@ -186,7 +192,8 @@ def episodes(args: argparse.Namespace) -> int:
         raise DbhlError(f"--steps {args.steps}; allowed: >= 1")
     if args.json:
         check_writable_dir(Path(args.json).parent, "the directory of --json")
-    census = episode_census(args.run, steps=args.steps)
+    census = episode_census(args.run, steps=args.steps, push=args.push,
+                            angular_push=args.angular_push)
     print(format_census(census))
     if args.json:
         write_json(args.json, census)

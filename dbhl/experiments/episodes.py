@@ -9,6 +9,10 @@ it was (tile kind, terrain level) and how it ended: the share of each terminatio
 the terrain curriculum's moves up and down. That shows which episodes hold the terrain level
 where it is. The actor runs without exploration noise, so the figures are the policy's, a
 little better than the noisy rollouts PPO sees.
+
+`push` / `angular_push` replace the run's push ranges (±value, before the training level's
+scaling, like training's) for the census only, to measure how many of the ended episodes the
+pushes account for; 0 for both switches the pushes off. The run itself is not changed.
 """
 
 from __future__ import annotations
@@ -30,19 +34,32 @@ VY_BINS: tuple[tuple[str, float, float], ...] = (
 
 
 def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
+                   push: float | None = None, angular_push: float | None = None,
                    log=print) -> dict[str, Any]:
-    """{"iteration", "training_level", "terrain_level", "steps", "episodes", "groups": {by: [
-    row]}} with rows {name, episodes, length_s, walked_m, up, down, <reason>: share}."""
+    """{"iteration", "training_level", "terrain_level", "steps", "push", "episodes", "groups":
+    {by: [row]}} with rows {name, episodes, length_s, walked_m, up, down, <reason>: share};
+    "push" is the push row the census ran with ({enabled, lin_vel_xy, ang_vel, pushes})."""
     from dbhl.learner.run import TrainingRun
 
     check_range("steps", steps, 1, 10**7)
+    for name, value in (("push", push), ("angular_push", angular_push)):
+        if value is not None:
+            check_range(name, value, 0.0, 10.0)
     run = TrainingRun.resume(run_or_checkpoint, write=False)
     env = run.env
+    pushes = env.randomizer.pushes
+    if push is not None:
+        pushes.cfg = replace(pushes.cfg, lin_vel_xy=(-push, push))
+    if angular_push is not None:
+        pushes.cfg = replace(pushes.cfg, ang_vel=(-angular_push, angular_push))
+    if push == 0 and angular_push == 0:
+        pushes.cfg = replace(pushes.cfg, enabled=False)
     actor = run.runner.get_inference_policy(device=str(env.device))
     # s stays the run's: the census measures the policy at one training level
     env.curriculum.cfg = replace(env.curriculum.cfg, enabled=False)
     env.report_ended = True
     env.restart_episodes()
+    kicks_before = int(pushes.count.sum())
     log(f"iteration {run.completed_iterations}: {env.num_envs} worlds, training level s "
         f"{env.curriculum.level:.2f}, terrain level {env.mean_terrain_level:.2f}; {steps} steps")
     ended: list[dict[str, torch.Tensor]] = []
@@ -64,8 +81,12 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
         "terrain level": [_row(str(level), [r for r in rows if r["level"] == level])
                           for level in sorted({r["level"] for r in rows})],
     }
+    push_row = {"enabled": pushes.cfg.enabled, "lin_vel_xy": list(pushes.cfg.lin_vel_xy),
+                "ang_vel": list(pushes.cfg.ang_vel),
+                "pushes": int(pushes.count.sum()) - kicks_before}
     return {"iteration": run.completed_iterations, "training_level": env.curriculum.level,
-            "terrain_level": env.mean_terrain_level, "steps": steps, "episodes": len(rows),
+            "terrain_level": env.mean_terrain_level, "steps": steps, "push": push_row,
+            "episodes": len(rows),
             "groups": {k: [r for r in v if r["episodes"]] for k, v in groups.items()}}
 
 
@@ -104,6 +125,10 @@ def format_census(census: dict[str, Any]) -> str:
     lines = [f"iteration {census['iteration']}, training level s "
              f"{census['training_level']:.2f}, terrain level {census['terrain_level']:.2f}, "
              f"{census['episodes']} episodes in {census['steps']} control steps"]
+    if "push" in census:
+        p = census["push"]
+        lines[0] += (f"; pushes ±{p['lin_vel_xy'][1]:g} m/s, ±{p['ang_vel'][1]:g} rad/s "
+                     f"({p['pushes']} kicks)" if p["enabled"] else "; pushes off")
     for by, rows in census["groups"].items():
         lines += ["", f"| {by} | " + " | ".join(cols) + " |",
                   "|---|" + "---:|" * len(cols)]
