@@ -48,12 +48,14 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
     run = TrainingRun.resume(run_or_checkpoint, write=False)
     env = run.env
     pushes = env.randomizer.pushes
+    changes: dict[str, Any] = {}
     if push is not None:
-        pushes.cfg = replace(pushes.cfg, lin_vel_xy=(-push, push))
+        changes["lin_vel_xy"] = (-push, push)
     if angular_push is not None:
-        pushes.cfg = replace(pushes.cfg, ang_vel=(-angular_push, angular_push))
+        changes["ang_vel"] = (-angular_push, angular_push)
     if push == 0 and angular_push == 0:
-        pushes.cfg = replace(pushes.cfg, enabled=False)
+        changes["enabled"] = False
+    pushes.cfg = replace(pushes.cfg, **changes)
     actor = run.runner.get_inference_policy(device=str(env.device))
     # s stays the run's: the census measures the policy at one training level
     env.curriculum.cfg = replace(env.curriculum.cfg, enabled=False)
@@ -125,10 +127,9 @@ def format_census(census: dict[str, Any]) -> str:
     lines = [f"iteration {census['iteration']}, training level s "
              f"{census['training_level']:.2f}, terrain level {census['terrain_level']:.2f}, "
              f"{census['episodes']} episodes in {census['steps']} control steps"]
-    if "push" in census:
-        p = census["push"]
-        lines[0] += (f"; pushes ±{p['lin_vel_xy'][1]:g} m/s, ±{p['ang_vel'][1]:g} rad/s "
-                     f"({p['pushes']} kicks)" if p["enabled"] else "; pushes off")
+    p = census["push"]
+    lines[0] += (f"; pushes ±{p['lin_vel_xy'][1]:g} m/s, ±{p['ang_vel'][1]:g} rad/s "
+                 f"({p['pushes']} kicks)" if p["enabled"] else "; pushes off")
     for by, rows in census["groups"].items():
         lines += ["", f"| {by} | " + " | ".join(cols) + " |",
                   "|---|" + "---:|" * len(cols)]
