@@ -475,12 +475,18 @@ def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tm
     # and the census says so (the run's config on disk is untouched)
     assert census["push"]["enabled"] and census["push"]["pushes"] > 0
     calm = episode_census(tmp_path / "r", steps=150, push=0, angular_push=0, log=lambda *_: None)
-    assert calm["push"] == {"enabled": False, "lin_vel_xy": [0.0, 0.0], "ang_vel": [0.0, 0.0],
-                            "pushes": 0}
+    assert calm["push"] == {"enabled": False, "interval_mean_s": 6.0, "lin_vel_xy": [0.0, 0.0],
+                            "ang_vel": [0.0, 0.0], "pushes": 0}
+    # a mean interval of 0.3 s instead of the run's 6 s: ~20x the kicks in the same 3 s
+    often = episode_census(tmp_path / "r", steps=150, push_interval=0.3, log=lambda *_: None)
+    assert often["push"]["interval_mean_s"] == 0.3
+    assert often["push"]["pushes"] > 5 * census["push"]["pushes"]
     assert json.loads((tmp_path / "r" / "config.json").read_text())["env"]["randomization"][
         "push"]["enabled"]
     assert main(["episodes", str(tmp_path / "r"), "--push", "-1"]) == 2
     assert "push" in capsys.readouterr().err
+    assert main(["episodes", str(tmp_path / "r"), "--push-interval", "0"]) == 2
+    assert "push_interval" in capsys.readouterr().err
 
 
 def test_a_fork_that_adds_a_reward_term_grows_a_value_head_and_keeps_the_others(tmp_path):

@@ -90,6 +90,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ep.add_argument("--angular-push", type=float, default=None, metavar="W",
                     help="the pushes' angular range ±W rad/s (default: the run's); --push 0 "
                          "--angular-push 0 switches the pushes off")
+    ep.add_argument("--push-interval", type=float, default=None, metavar="S",
+                    help="the mean time between pushes in s for the census (default: the run's)")
     ep.add_argument("--json", default=None, metavar="FILE", help="also write the census here")
     ep.set_defaults(func=episodes)
 
@@ -193,7 +195,7 @@ def episodes(args: argparse.Namespace) -> int:
     if args.json:
         check_writable_dir(Path(args.json).parent, "the directory of --json")
     census = episode_census(args.run, steps=args.steps, push=args.push,
-                            angular_push=args.angular_push)
+                            angular_push=args.angular_push, push_interval=args.push_interval)
     print(format_census(census))
     if args.json:
         write_json(args.json, census)

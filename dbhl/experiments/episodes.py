@@ -12,7 +12,9 @@ little better than the noisy rollouts PPO sees.
 
 `push` / `angular_push` replace the run's push ranges (±value, before the training level's
 scaling, like training's) for the census only, to measure how many of the ended episodes the
-pushes account for; 0 for both switches the pushes off. The run itself is not changed.
+pushes account for; 0 for both switches the pushes off. `push_interval` replaces the mean time
+between pushes, so that runs trained with other intervals are compared on the same pushes. The
+run itself is not changed.
 """
 
 from __future__ import annotations
@@ -35,16 +37,19 @@ VY_BINS: tuple[tuple[str, float, float], ...] = (
 
 def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
                    push: float | None = None, angular_push: float | None = None,
-                   log=print) -> dict[str, Any]:
+                   push_interval: float | None = None, log=print) -> dict[str, Any]:
     """{"iteration", "training_level", "terrain_level", "steps", "push", "episodes", "groups":
     {by: [row]}} with rows {name, episodes, length_s, walked_m, up, down, <reason>: share};
-    "push" is the push row the census ran with ({enabled, lin_vel_xy, ang_vel, pushes})."""
+    "push" is the push row the census ran with ({enabled, interval_mean_s, lin_vel_xy, ang_vel,
+    pushes})."""
     from dbhl.learner.run import TrainingRun
 
     check_range("steps", steps, 1, 10**7)
     for name, value in (("push", push), ("angular_push", angular_push)):
         if value is not None:
             check_range(name, value, 0.0, 10.0)
+    if push_interval is not None:
+        check_range("push_interval", push_interval, 0.0, 1e6, low_open=True)
     run = TrainingRun.resume(run_or_checkpoint, write=False)
     env = run.env
     pushes = env.randomizer.pushes
@@ -53,6 +58,8 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
         changes["lin_vel_xy"] = (-push, push)
     if angular_push is not None:
         changes["ang_vel"] = (-angular_push, angular_push)
+    if push_interval is not None:
+        changes["interval_mean_s"] = push_interval
     if push == 0 and angular_push == 0:
         changes["enabled"] = False
     pushes.cfg = replace(pushes.cfg, **changes)
@@ -83,7 +90,8 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
         "terrain level": [_row(str(level), [r for r in rows if r["level"] == level])
                           for level in sorted({r["level"] for r in rows})],
     }
-    push_row = {"enabled": pushes.cfg.enabled, "lin_vel_xy": list(pushes.cfg.lin_vel_xy),
+    push_row = {"enabled": pushes.cfg.enabled, "interval_mean_s": pushes.cfg.interval_mean_s,
+                "lin_vel_xy": list(pushes.cfg.lin_vel_xy),
                 "ang_vel": list(pushes.cfg.ang_vel),
                 "pushes": int(pushes.count.sum()) - kicks_before}
     return {"iteration": run.completed_iterations, "training_level": env.curriculum.level,
@@ -128,8 +136,9 @@ def format_census(census: dict[str, Any]) -> str:
              f"{census['training_level']:.2f}, terrain level {census['terrain_level']:.2f}, "
              f"{census['episodes']} episodes in {census['steps']} control steps"]
     p = census["push"]
-    lines[0] += (f"; pushes ±{p['lin_vel_xy'][1]:g} m/s, ±{p['ang_vel'][1]:g} rad/s "
-                 f"({p['pushes']} kicks)" if p["enabled"] else "; pushes off")
+    lines[0] += (f"; pushes ±{p['lin_vel_xy'][1]:g} m/s, ±{p['ang_vel'][1]:g} rad/s every "
+                 f"{p['interval_mean_s']:g} s on average ({p['pushes']} kicks)"
+                 if p["enabled"] else "; pushes off")
     for by, rows in census["groups"].items():
         lines += ["", f"| {by} | " + " | ".join(cols) + " |",
                   "|---|" + "---:|" * len(cols)]
