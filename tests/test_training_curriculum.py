@@ -44,6 +44,18 @@ def test_level_follows_the_length_of_ended_episodes():
         TrainingCurriculumConfig(raise_above=0.3, lower_below=0.5)
 
 
+def test_a_hold_keeps_the_level_for_one_episode_length():
+    cur = TrainingCurriculum(TrainingCurriculumConfig(step=0.1, update_every=2), 100)
+    cur.level = 0.5
+    cur.hold()
+    for _ in range(100):  # only short episodes end, as right after a resume
+        cur.episodes_ended(10, 1)
+        assert not cur.step()
+    assert cur.level == 0.5
+    cur.episodes_ended(10, 1)  # after the hold they count again
+    assert not cur.step() and cur.step() and cur.level == pytest.approx(0.4)
+
+
 def test_level_zero_scales_penalties_randomization_and_commands():
     env = _env()
     assert env.curriculum.level == 0.0
@@ -140,6 +152,8 @@ def test_training_level_survives_a_checkpoint(tmp_path):
     runner2 = VectorOnPolicyRunner(env2, cfg, log_dir=None)
     runner2.load(str(tmp_path / "m.pt"))
     assert env2.curriculum.level == pytest.approx(0.37)
+    env2.curriculum.episodes_ended(1, 1)  # a resumed run's first short episodes: s held
+    assert not any(env2.curriculum.step() for _ in range(env2.curriculum.cfg.update_every))
     assert env2.reward_weights[env2._penalty_cols[0]] == pytest.approx(
         float(env2.base_reward_weights[env2._penalty_cols[0]]) * (0.1 + 0.9 * 0.37))
 

@@ -72,6 +72,14 @@ class TrainingCurriculum:
         self._steps = 0
         self._ended = 0
         self._ended_length = 0
+        self._hold = 0
+
+    def hold(self) -> None:
+        """Keep s for one episode length. Every world starts an episode at once when an env is
+        built; the first to end are the short ones, so their mean would pull a resumed run's s
+        down before it climbs back (0.95 -> 0.77 over 45 iterations, back after ~400)."""
+        self._hold = self.max_episode_length
+        self._steps = self._ended = self._ended_length = 0
 
     def episodes_ended(self, lengths_sum: int, count: int) -> None:
         self._ended_length += lengths_sum
@@ -80,6 +88,10 @@ class TrainingCurriculum:
     def step(self) -> bool:
         """Count one control step; at an update, move s. True when s changed."""
         if not self.cfg.enabled:
+            return False
+        if self._hold > 0:
+            self._hold -= 1
+            self._ended = self._ended_length = 0
             return False
         self._steps += 1
         if self._steps < self.cfg.update_every or self._ended == 0:

@@ -523,9 +523,10 @@ class DbhlEnv(VecEnv):
         self.randomizer.set_strength(s if tc.randomization else 1.0)
 
     def restore_training_level(self, level: float) -> None:
-        """Set the training curriculum's s (a resumed run's)."""
+        """Set the training curriculum's s (a resumed run's), held for one episode length."""
         if self.curriculum.cfg.enabled:
             self.curriculum.level = min(1.0, max(0.0, float(level)))
+            self.curriculum.hold()
             self._apply_curriculum()
 
     def restore_levels(self, levels: torch.Tensor) -> None:
