@@ -10,7 +10,7 @@ import torch
 
 from dbhl.errors import DbhlError
 from dbhl.learner.runner import VectorOnPolicyRunner
-from dbhl.task.config import RewardConfig
+from dbhl.task.config import CurriculumConfig, RewardConfig
 from dbhl.task.curriculum import TrainingCurriculum, TrainingCurriculumConfig
 from dbhl.task.env import DbhlEnv
 from dbhl.task.registry import make_task_config
@@ -54,6 +54,21 @@ def test_a_hold_keeps_the_level_for_one_episode_length():
     assert cur.level == 0.5
     cur.episodes_ended(10, 1)  # after the hold they count again
     assert not cur.step() and cur.step() and cur.level == pytest.approx(0.4)
+
+
+def test_a_random_share_of_resets_draws_the_level_from_the_whole_grid():
+    env = _env(n=64)
+    ids = torch.arange(64)
+    env.env_levels[:] = 0
+    env.command[:, :2] = 0.0  # nothing asked, nothing walked: the rule alone keeps level 0
+    env._update_levels(ids)
+    assert (env.env_levels == 0).all()
+    env.cfg = replace(env.cfg, curriculum=replace(env.cfg.curriculum, random_share=0.5))
+    env._update_levels(ids)
+    moved = int((env.env_levels > 0).sum())  # ~32 drawn, 19 in 20 of them above level 0
+    assert 15 <= moved <= 45 and int(env.env_levels.max()) >= 10
+    with pytest.raises(DbhlError, match="random_share"):
+        CurriculumConfig(random_share=1.5)
 
 
 def test_level_zero_scales_penalties_randomization_and_commands():

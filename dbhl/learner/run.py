@@ -52,6 +52,7 @@ BEFORE_KEY: dict[str, Any] = {
     "env.training_curriculum.enabled": False,  # no training curriculum: the task at s = 1
     "env.commands.forward_on_paths": False,  # every tile drew from the full command range
     "env.commands.stand_share": 0.0,  # zero commands only as the range's own draws
+    "env.curriculum.random_share": 0.0,  # levels moved by the promotion rule only
 }
 # keys only the MuJoCo Warp backend reads (its per-world allocation): nothing to say when a run
 # on the CPU backend lacks them

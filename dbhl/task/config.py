@@ -89,7 +89,14 @@ class TerminationConfig:
 class CurriculumConfig:
     enabled: bool = True
     max_init_level: int = 2  # new worlds start on levels 0..max_init_level (widths 1.0-0.92 m)
+    # share of resets that move the world to a level drawn from the whole grid, whatever it
+    # walked: the promotion rule alone can keep a run's worlds on the wide levels, so it never
+    # trains on the narrow paths it is tested on (docs/results.md). 0: legged_gym's rule only
+    random_share: float = 0.0
     grid: GridConfig = field(default_factory=GridConfig)
+
+    def __post_init__(self) -> None:
+        check_range("curriculum.random_share", self.random_share, 0.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -363,7 +363,8 @@ class DbhlEnv(VecEnv):
 
     def _update_levels(self, ids: torch.Tensor) -> None:
         """legged_gym's rule: walked more than half the tile -> up; less than half of what the
-        command asked -> down; past the last level -> a random level."""
+        command asked -> down; past the last level (or, for `curriculum.random_share` of the
+        resets, whatever it walked) -> a random level."""
         if not hasattr(self, "state"):
             return
         walked = self._walked(ids)
@@ -375,6 +376,9 @@ class DbhlEnv(VecEnv):
         levels = self.env_levels[ids] + up.long() - down.long()
         rows = self.terrain.num_rows
         top = levels >= rows
+        share = self.cfg.curriculum.random_share
+        if share > 0:
+            top |= torch.rand(len(ids), generator=self.gen, device=self.device) < share
         levels[top] = torch.randint(0, rows, (int(top.sum()),), generator=self.gen,
                                     device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
