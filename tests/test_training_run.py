@@ -226,6 +226,30 @@ def test_a_stop_signal_saves_exports_and_exits_with_128_plus_the_signal(
     assert (run_dir / "policy.onnx").stat().st_size > 1000
 
 
+def test_a_stop_signal_during_the_logging_is_raised_when_the_logging_ends():
+    """The flaky form of this (a SIGINT inside TensorBoard's queue.put) broke its writer thread
+    and the run's last flush; here the signal is sent inside the block on purpose."""
+    from dbhl.learner.runner import (
+        Interrupted,
+        _interrupt_on_signals,
+        _restore_signals,
+        _signals_deferred,
+    )
+
+    handlers = _interrupt_on_signals()
+    finished = False
+    try:
+        with pytest.raises(Interrupted) as err, _signals_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler has run by now, and did not raise
+            finished = True
+    finally:
+        _restore_signals(handlers)
+    assert finished and err.value.signum == signal.SIGTERM
+    with _signals_deferred():  # nothing pending afterwards
+        pass
+
+
 @pytest.mark.parametrize("value", ["0", "-3"])
 def test_max_iterations_below_one_is_one_line(value, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # a run that did start would land here

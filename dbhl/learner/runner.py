@@ -25,6 +25,7 @@ import statistics
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -59,15 +60,16 @@ class VectorLogger(Logger):
         self.verbose = verbose
 
     def log(self, it: int, *args: Any, **kwargs: Any) -> None:
-        if self.verbose:
-            super().log(it, *args, **kwargs)
-        else:  # the progress bar replaces rsl-rl's per-iteration block
-            with contextlib.redirect_stdout(io.StringIO()):
+        with _signals_deferred():  # every TensorBoard write happens in here
+            if self.verbose:
                 super().log(it, *args, **kwargs)
-        stats = getattr(self.alg, "rollout_stats", None)
-        if self.writer is not None and stats:
-            for key, value in stats.items():
-                self.writer.add_scalar(key, value, it)
+            else:  # the progress bar replaces rsl-rl's per-iteration block
+                with contextlib.redirect_stdout(io.StringIO()):
+                    super().log(it, *args, **kwargs)
+            stats = getattr(self.alg, "rollout_stats", None)
+            if self.writer is not None and stats:
+                for key, value in stats.items():
+                    self.writer.add_scalar(key, value, it)
 
     @property
     def mean_reward(self) -> float:
@@ -302,14 +304,40 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
 
 
+_deferring = False  # inside _signals_deferred: a stop signal waits for the block's end
+_pending_signal: int | None = None
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Raise a stop signal that arrives inside the block at its end. Raised inside TensorBoard's
+    `queue.put` (between the item and its count) it leaves the queue's count one short, the writer
+    thread then dies, and the interrupted run fails at its last flush instead of exiting 128 + N."""
+    global _deferring, _pending_signal
+    _deferring = True
+    try:
+        yield
+    finally:
+        _deferring = False
+    signum, _pending_signal = _pending_signal, None
+    if signum is not None:
+        raise Interrupted(signum)
+
+
 def _interrupt_on_signals() -> dict:
     """SIGINT and SIGTERM raise KeyboardInterrupt in the loop, so both save a checkpoint: SIGTERM
     is what timeouts, containers and schedulers send, and a job a non-interactive shell starts in
     the background inherits SIGINT ignored. Returns the previous handlers (main thread only)."""
+    global _pending_signal
     if threading.current_thread() is not threading.main_thread():
         return {}
+    _pending_signal = None
 
     def interrupt(signum, frame):
+        global _pending_signal
+        if _deferring:
+            _pending_signal = signum
+            return
         raise Interrupted(signum)
 
     previous = {}
