@@ -77,7 +77,7 @@ class TrainingCurriculum:
     def hold(self) -> None:
         """Keep s for one episode length. Every world starts an episode at once when an env is
         built; the first to end are the short ones, so their mean would pull a resumed run's s
-        down before it climbs back (0.95 -> 0.77 over 45 iterations, back after ~360)."""
+        down before it climbs back (measured in docs/task.md)."""
         self._hold = self.max_episode_length
         self._steps = self._ended = self._ended_length = 0
 

@@ -375,12 +375,12 @@ class DbhlEnv(VecEnv):
         down = (walked < 0.5 * asked) & ~up
         levels = self.env_levels[ids] + up.long() - down.long()
         rows = self.terrain.num_rows
-        top = levels >= rows
+        redraw = levels >= rows
         share = self.cfg.curriculum.random_share
         if share > 0:
-            top |= torch.rand(len(ids), generator=self.gen, device=self.device) < share
-        levels[top] = torch.randint(0, rows, (int(top.sum()),), generator=self.gen,
-                                    device=self.device)
+            redraw |= torch.rand(len(ids), generator=self.gen, device=self.device) < share
+        levels[redraw] = torch.randint(0, rows, (int(redraw.sum()),), generator=self.gen,
+                                       device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
 
     def _walked(self, ids: torch.Tensor) -> torch.Tensor:
