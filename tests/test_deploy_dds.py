@@ -205,7 +205,11 @@ def test_end_to_end_sim_robot_and_deploy_over_loopback(tmp_path):
     on a machine without steal the p99 bound is a hard failure."""
     run = _session(tmp_path / "first")
     walked, summary, header, cycles = (run[k] for k in ("robot", "deploy", "header", "cycles"))
-    assert not walked["fell"] and walked["walk_time_s"] >= 10.0
+    # on a fall, the controller's side too: a watchdog damping there means the robot's process
+    # stalled (its `max_state_gap_ms`), not that the policy fell on its own
+    assert not walked["fell"] and walked["walk_time_s"] >= 10.0, (
+        f"robot {walked}; deploy {summary}; phases "
+        f"{list(dict.fromkeys(c['phase'] for c in cycles))}")
     assert walked["x_displacement"] >= 1.0, walked
     assert walked["track"] == TRACK and walked["crc_failures"] == 0
     assert walked["commands_applied"] > 500

@@ -4,6 +4,7 @@ controller driving it in lockstep through the safety sequence to a stand."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import mujoco
@@ -167,3 +168,36 @@ def test_the_former_policy_stands_the_simulated_robot_with_a_wide_range_margin()
     robot, ctl, _ = _lockstep(PREVIOUS, DeployConfig(range_margin=0.3))
     assert ctl.phase is Phase.POLICY and not robot.stats.fell
     assert robot.stats.walk_time_s >= 10.0
+
+
+def test_the_sim_robots_stats_are_written_off_its_real_time_loop(tmp_path, monkeypatch):
+    """`dbhl sim-robot` hands its stats to a writer thread: handing them over does not wait for a
+    slow write (an fsync can take tens of ms, the loop's period is 4 ms), the newest snapshot
+    wins over one not yet written, and closing writes the final stats."""
+    import threading
+    import time
+
+    from dbhl.deploy import robot_server
+
+    written, writing = [], threading.Event()
+    real_write = robot_server.write_json
+
+    def slow_write(path, data):
+        writing.set()
+        time.sleep(0.3)
+        written.append(data["n"])
+        return real_write(path, data)
+
+    monkeypatch.setattr(robot_server, "write_json", slow_write)
+    path = tmp_path / "robot.json"
+    writer = robot_server.StatsWriter(str(path))
+    writer.put({"n": 1})
+    assert writing.wait(5)
+    t = time.perf_counter()
+    for n in (2, 3, 4):
+        writer.put({"n": n})
+    assert time.perf_counter() - t < 0.05  # not behind the 0.3 s write
+    time.sleep(0.5)  # write 1 ends, then the newest (4) is written; 2 and 3 are dropped
+    writer.close({"n": 5})
+    assert written == [1, 4, 5]
+    assert json.loads(path.read_text()) == {"n": 5}

@@ -2,7 +2,10 @@
 LowCmds that arrived, step the physics one period, publish the LowState, sleep to the next
 absolute deadline (a slow period is not made up for by a short one: the simulation then runs
 slower than real time and the stats say so). Stats go to a JSON file twice a second
-(atomically), so a killed process leaves its last figures."""
+(atomically), so a killed process leaves its last figures. A thread writes them: one atomic
+write (its fsync) took 8-14 ms (median), up to 36 ms, on a shared 2-vCPU VM beside a training
+run, time the 4 ms loop cannot lose. `max_state_gap_ms` in the stats is the longest wall time
+between two LowStates: what the controller's watchdog (0.1 s by default) sees of this process."""
 
 from __future__ import annotations
 
@@ -46,8 +49,9 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
     viewer = _open_viewer(robot) if cfg.viewer else None
     poses, next_pose = [], 0.0
     period = robot.period
+    writer = StatsWriter(cfg.stats_path)
     start = time.monotonic()
-    next_stats = start
+    next_stats, last_sent, max_gap = start, None, 0.0
     k = 0
     try:
         while not stop.is_set():
@@ -58,21 +62,23 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
             link.send(state_to_idl(robot.state()))
             k += 1
             now = time.monotonic()
+            max_gap = max(max_gap, now - (last_sent or now))
+            last_sent = now
             if cfg.video and robot.data.time >= next_pose:
                 poses.append(robot.data.qpos.copy())
                 next_pose += 1.0 / VIDEO_FPS
             if viewer is not None and k % 8 == 0:
                 viewer.show(robot.data, None)
             if now >= next_stats:
-                _write_stats(robot, cfg, now - start)
+                writer.put(_stats(robot, now - start, max_gap))
                 next_stats = now + STATS_EVERY_S
             if cfg.duration_s is not None and now - start >= cfg.duration_s:
                 break
             time.sleep(max(0.0, start + k * period - time.monotonic()))
     finally:
         restore_signals()
-        wall = time.monotonic() - start
-        result = _write_stats(robot, cfg, wall)
+        result = _stats(robot, time.monotonic() - start, max_gap)
+        writer.close(result)
         link.close()
         if viewer is not None:
             viewer.close()
@@ -81,16 +87,52 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
     return result
 
 
-def _write_stats(robot: SimRobot, cfg: ServeConfig, wall_s: float) -> dict:
+def _stats(robot: SimRobot, wall_s: float, max_gap_s: float) -> dict:
     s = robot.stats
-    out = {**s.as_dict(), "wall_time_s": wall_s,
-           "real_time_factor": s.sim_time_s / wall_s if wall_s > 0 else 0.0,
-           "state_rate_hz": s.states_published / wall_s if wall_s > 0 else 0.0,
-           "track": robot.cfg.track, "timestep": robot.cfg.timestep,
-           "mode_machine": robot.cfg.mode_machine, "hoisted": robot.cfg.hoisted}
-    if cfg.stats_path:
-        write_json(cfg.stats_path, out)
-    return out
+    return {**s.as_dict(), "wall_time_s": wall_s,
+            "real_time_factor": s.sim_time_s / wall_s if wall_s > 0 else 0.0,
+            "state_rate_hz": s.states_published / wall_s if wall_s > 0 else 0.0,
+            "max_state_gap_ms": 1e3 * max_gap_s,
+            "track": robot.cfg.track, "timestep": robot.cfg.timestep,
+            "mode_machine": robot.cfg.mode_machine, "hoisted": robot.cfg.hoisted}
+
+
+class StatsWriter:
+    """Writes the newest stats handed to it from its own thread (the file I/O releases the GIL),
+    so the real-time loop only hands over a dict; a snapshot not yet written when a newer one
+    comes is dropped. `close` writes the final stats from the caller's thread."""
+
+    def __init__(self, path: str | None) -> None:
+        self.path = path
+        self._newest: dict | None = None
+        self._ready = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, daemon=True, name="sim-robot stats")
+        if path:
+            self._thread.start()
+
+    def put(self, stats: dict) -> None:
+        with self._ready:
+            self._newest = stats
+            self._ready.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._ready:
+                while self._newest is None and not self._closed:
+                    self._ready.wait()
+                if self._closed:
+                    return
+                stats, self._newest = self._newest, None
+            write_json(self.path, stats)
+
+    def close(self, final: dict) -> None:
+        with self._ready:
+            self._closed = True
+            self._ready.notify()
+        if self.path:
+            self._thread.join()
+            write_json(self.path, final)
 
 
 def _open_viewer(robot: SimRobot):
