@@ -43,13 +43,13 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
     from dbhl.deploy.idl import IdlLowCmd, IdlLowState, cmd_from_idl, state_to_idl
 
     stop = stop or threading.Event()
+    writer = StatsWriter(cfg.stats_path, _stats(robot, 0.0, 0.0))
     restore_signals = stop_on_signals(stop)
     link = DdsLink(cfg.domain, cfg.interface, send_topic=LOWSTATE_TOPIC, send_type=IdlLowState,
                    recv_topic=LOWCMD_TOPIC, recv_type=IdlLowCmd, depth=16)
     viewer = _open_viewer(robot) if cfg.viewer else None
     poses, next_pose = [], 0.0
     period = robot.period
-    writer = StatsWriter(cfg.stats_path)
     start = time.monotonic()
     next_stats, last_sent, max_gap = start, None, 0.0
     k = 0
@@ -100,15 +100,19 @@ def _stats(robot: SimRobot, wall_s: float, max_gap_s: float) -> dict:
 class StatsWriter:
     """Writes the newest stats handed to it from its own thread (the file I/O releases the GIL),
     so the real-time loop only hands over a dict; a snapshot not yet written when a newer one
-    comes is dropped. `close` writes the final stats from the caller's thread."""
+    comes is dropped. The first stats are written at once (an unwritable path fails there, before
+    the run); a later write's error is raised by `close`, which writes the final stats from the
+    caller's thread."""
 
-    def __init__(self, path: str | None) -> None:
+    def __init__(self, path: str | None, first: dict) -> None:
         self.path = path
         self._newest: dict | None = None
         self._ready = threading.Condition()
         self._closed = False
+        self._error: OSError | None = None
         self._thread = threading.Thread(target=self._run, daemon=True, name="sim-robot stats")
         if path:
+            write_json(path, first)  # here, so that an unwritable path stops the run before it
             self._thread.start()
 
     def put(self, stats: dict) -> None:
@@ -124,7 +128,11 @@ class StatsWriter:
                 if self._closed:
                     return
                 stats, self._newest = self._newest, None
-            write_json(self.path, stats)
+            try:
+                write_json(self.path, stats)
+            except OSError as err:  # e.g. the disk filled: reported by close, not in this thread
+                self._error = err
+                return
 
     def close(self, final: dict) -> None:
         with self._ready:
@@ -132,6 +140,8 @@ class StatsWriter:
             self._ready.notify()
         if self.path:
             self._thread.join()
+            if self._error is not None:
+                raise self._error
             write_json(self.path, final)
 
 
