@@ -78,10 +78,10 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
     finally:
         restore_signals()
         result = _stats(robot, time.monotonic() - start, max_gap)
-        writer.close(result)
         link.close()
         if viewer is not None:
             viewer.close()
+        writer.close(result)  # may raise a write's error: after the link and viewer are closed
         if cfg.video and poses:
             _render(robot, np.array(poses), cfg.video)
     return result
