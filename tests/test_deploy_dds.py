@@ -119,6 +119,16 @@ def test_unknown_interface_and_no_lowstate(capsys):
     assert all(c.crc_ok() and c.motor_cmd[0].kp == 0 and c.motor_cmd[0].kd == 8 for c in cmds)
 
 
+@needs_dds
+def test_sim_robot_with_an_unwritable_stats_path_is_a_one_line_error(tmp_path, capsys):
+    """Checked before the run (the stats are written by a thread once it runs)."""
+    (tmp_path / "a_file").write_text("")
+    stats = tmp_path / "a_file" / "robot.json"
+    assert main(["sim-robot", "--interface", "lo", "--stats", str(stats), "--seconds", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the directory of --stats" in err[0], err
+
+
 def _wait_for(path: Path, ok, timeout: float) -> dict:
     end = time.monotonic() + timeout
     stats: dict = {}

@@ -173,8 +173,7 @@ def test_the_former_policy_stands_the_simulated_robot_with_a_wide_range_margin()
 def test_the_sim_robots_stats_are_written_off_its_real_time_loop(tmp_path, monkeypatch):
     """`dbhl sim-robot` hands its stats to a writer thread: handing them over does not wait for a
     slow write (an fsync can take tens of ms, the loop's period is 4 ms), the newest snapshot
-    wins over one not yet written, and closing writes the final stats. The first stats are
-    written in the caller's thread, so an unwritable path fails before the run."""
+    wins over one not yet written, and closing writes the final stats."""
     import threading
     import time
 
@@ -191,19 +190,15 @@ def test_the_sim_robots_stats_are_written_off_its_real_time_loop(tmp_path, monke
 
     monkeypatch.setattr(robot_server, "write_json", slow_write)
     path = tmp_path / "robot.json"
-    writer = robot_server.StatsWriter(str(path), {"n": 0})  # written before the run starts
-    assert written == [0]
-    writing.clear()
+    writer = robot_server.StatsWriter(str(path))
     writer.put({"n": 1})
     assert writing.wait(5)
+    writing.clear()
     t = time.perf_counter()
     for n in (2, 3, 4):
         writer.put({"n": n})
     assert time.perf_counter() - t < 0.05  # not behind the 0.3 s write
-    time.sleep(0.5)  # write 1 ends, then the newest (4) is written; 2 and 3 are dropped
+    assert writing.wait(5)  # write 1 ended, the newest (4) is being written; 2 and 3 dropped
     writer.close({"n": 5})
-    assert written == [0, 1, 4, 5]
+    assert written == [1, 4, 5]
     assert json.loads(path.read_text()) == {"n": 5}
-    (tmp_path / "a_file").write_text("")
-    with pytest.raises(OSError):  # an unwritable path: at once, in the caller's thread
-        robot_server.StatsWriter(str(tmp_path / "a_file" / "robot.json"), {"n": 0})

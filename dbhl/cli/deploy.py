@@ -142,6 +142,12 @@ def sim_robot(args: argparse.Namespace) -> int:
         from dbhl.viz.video import check_video_path
 
         check_video_path(args.video)
+    if args.stats:
+        from pathlib import Path
+
+        from dbhl.files import check_writable_dir
+
+        check_writable_dir(Path(args.stats).parent, "the directory of --stats")
     robot = SimRobot(SimRobotConfig(track=args.track, hoisted=args.hoisted,
                                     mode_machine=args.mode_machine,
                                     script=DEFAULT_SCRIPT if args.remote is None else args.remote))

@@ -43,7 +43,7 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
     from dbhl.deploy.idl import IdlLowCmd, IdlLowState, cmd_from_idl, state_to_idl
 
     stop = stop or threading.Event()
-    writer = StatsWriter(cfg.stats_path, _stats(robot, 0.0, 0.0))
+    writer = StatsWriter(cfg.stats_path)
     restore_signals = stop_on_signals(stop)
     link = DdsLink(cfg.domain, cfg.interface, send_topic=LOWSTATE_TOPIC, send_type=IdlLowState,
                    recv_topic=LOWCMD_TOPIC, recv_type=IdlLowCmd, depth=16)
@@ -51,7 +51,7 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
     poses, next_pose = [], 0.0
     period = robot.period
     start = time.monotonic()
-    next_stats, last_sent, max_gap = start, None, 0.0
+    next_stats, last_sent, max_gap = start, start, 0.0
     k = 0
     try:
         while not stop.is_set():
@@ -62,7 +62,7 @@ def serve_sim_robot(robot: SimRobot, cfg: ServeConfig, stop: threading.Event | N
             link.send(state_to_idl(robot.state()))
             k += 1
             now = time.monotonic()
-            max_gap = max(max_gap, now - (last_sent or now))
+            max_gap = max(max_gap, now - last_sent)
             last_sent = now
             if cfg.video and robot.data.time >= next_pose:
                 poses.append(robot.data.qpos.copy())
@@ -100,11 +100,10 @@ def _stats(robot: SimRobot, wall_s: float, max_gap_s: float) -> dict:
 class StatsWriter:
     """Writes the newest stats handed to it from its own thread (the file I/O releases the GIL),
     so the real-time loop only hands over a dict; a snapshot not yet written when a newer one
-    comes is dropped. The first stats are written at once (an unwritable path fails there, before
-    the run); a later write's error is raised by `close`, which writes the final stats from the
-    caller's thread."""
+    comes is dropped. A write's error is raised by `close`, which writes the final stats from the
+    caller's thread (`dbhl sim-robot` checks the path's directory before the run)."""
 
-    def __init__(self, path: str | None, first: dict) -> None:
+    def __init__(self, path: str | None) -> None:
         self.path = path
         self._newest: dict | None = None
         self._ready = threading.Condition()
@@ -112,7 +111,6 @@ class StatsWriter:
         self._error: OSError | None = None
         self._thread = threading.Thread(target=self._run, daemon=True, name="sim-robot stats")
         if path:
-            write_json(path, first)  # here, so that an unwritable path stops the run before it
             self._thread.start()
 
     def put(self, stats: dict) -> None:
