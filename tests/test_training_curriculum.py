@@ -71,6 +71,34 @@ def test_a_random_share_of_resets_draws_the_level_from_the_whole_grid():
         CurriculumConfig(random_share=1.5)
 
 
+def test_the_push_ramp_scales_each_worlds_kicks_by_its_level():
+    curriculum = CurriculumConfig(push_scale_start=0.25, push_full_level=8)
+    env = _env(n=6, curriculum=curriculum)
+    env.restore_training_level(1.0)  # s = 1: the ramp alone scales the pushes
+    ids = torch.arange(6)
+    env.env_levels[:] = torch.tensor([0, 2, 4, 8, 12, 19])
+    env._reset(ids, move_levels=False)
+    scale = env.randomizer.pushes.world_scale
+    torch.testing.assert_close(scale, torch.tensor([0.25, 0.4375, 0.625, 1.0, 1.0, 1.0]))
+    # the kick the physics receives: Δv_xy of each world, bounded by its scale x 0.6 m/s
+    pushes, kicks = env.randomizer.pushes, []
+    for _ in range(200):
+        qvel = env.sim.qvel[:, :2].clone()
+        pushes.push(ids)
+        kicks.append((env.sim.qvel[:, :2] - qvel).abs().amax(dim=1))
+    largest = torch.stack(kicks).amax(dim=0).float()
+    assert (largest <= 0.6 * scale + 1e-6).all()
+    assert (largest > 0.55 * scale).all()  # 200 draws of U(-0.6 s, 0.6 s) reach near the end
+    for env in (_env(n=6, curriculum=curriculum, training=False), _env(n=6)):
+        env.env_levels[:] = 0
+        env._reset(torch.arange(6), move_levels=False)
+        assert (env.randomizer.pushes.world_scale == 1).all()  # evaluation, or no ramp: full
+    with pytest.raises(DbhlError, match="push_scale_start"):
+        CurriculumConfig(push_scale_start=1.5)
+    with pytest.raises(DbhlError, match="push_full_level"):
+        CurriculumConfig(push_full_level=-1)
+
+
 def test_level_zero_scales_penalties_randomization_and_commands():
     env = _env()
     assert env.curriculum.level == 0.0

@@ -93,10 +93,18 @@ class CurriculumConfig:
     # walked: the promotion rule alone can keep a run's worlds on the wide levels, so it never
     # trains on the narrow paths it is tested on (docs/results.md). 0: legged_gym's rule only
     random_share: float = 0.0
+    # the pushes' ramp over the levels (training only): a world's kicks are scaled by
+    # push_scale_start at level 0, rising linearly to 1 at level push_full_level and above, so
+    # that the pushes, which end most episodes on the wide levels, grow with the narrowing
+    # instead of holding the worlds there (docs/task.md). push_full_level 0: full on every level
+    push_scale_start: float = 1.0
+    push_full_level: int = 0
     grid: GridConfig = field(default_factory=GridConfig)
 
     def __post_init__(self) -> None:
         check_range("curriculum.random_share", self.random_share, 0.0, 1.0)
+        check_range("curriculum.push_scale_start", self.push_scale_start, 0.0, 1.0)
+        check_range("curriculum.push_full_level", self.push_full_level, 0, 10**6)
 
 
 @dataclass(frozen=True)

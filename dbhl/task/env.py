@@ -331,6 +331,7 @@ class DbhlEnv(VecEnv):
         if move_levels and self.cfg.curriculum.enabled and self.terrain.num_rows > 1:
             self._update_levels(ids)
         self.env_origins[ids] = self.origins[self.env_levels[ids], self.env_cols[ids]]
+        self._ramp_pushes(ids)
         n = len(ids)
         f32 = {"device": self.device, "dtype": self.dtype}
         qpos = self.home_qpos.repeat(n, 1)  # standing at the origin, facing +x
@@ -383,6 +384,17 @@ class DbhlEnv(VecEnv):
                                        device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
 
+    def _ramp_pushes(self, ids: torch.Tensor) -> None:
+        """Scale the pushes of worlds `ids` by their level (`curriculum.push_full_level`);
+        an evaluation env, or a run without the ramp, pushes at full strength everywhere."""
+        c = self.cfg.curriculum
+        if not (self.training and c.enabled and c.push_full_level > 0):
+            return
+        ramp = (self.env_levels[ids].to(self.dtype) / c.push_full_level).clamp(max=1.0)
+        scale = c.push_scale_start + (1.0 - c.push_scale_start) * ramp
+        pushes = self.randomizer.pushes
+        pushes.world_scale[ids.to(pushes.device)] = scale.to(pushes.device, pushes.dtype)
+
     def _walked(self, ids: torch.Tensor) -> torch.Tensor:
         """Horizontal distance of worlds `ids` from their spawn (the curriculum's measure)."""
         return torch.linalg.norm(self.state.base_pos[ids, :2] - self.env_origins[ids, :2], dim=1)
@@ -420,6 +432,8 @@ class DbhlEnv(VecEnv):
         log["Episode/command_vx"] = self.command[ids, 0].mean()
         log["Curriculum/training_level"] = self.curriculum.level
         log["Curriculum/terrain_level"] = self.env_levels.float().mean()
+        log["Curriculum/push_scale"] = self.randomizer.pushes.world_scale.mean() * \
+            self.randomizer.pushes.strength
         log["Episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
         log["Sim/unstable_worlds"] = float(unstable)
         log["Sim/unstable_total"] = float(self.unstable_total)

@@ -312,6 +312,8 @@ class PushScheduler:
         self.last_push = torch.zeros(n, 6, device=self.device, dtype=self.dtype)  # dv xyz, dω xyz
         self.count = torch.zeros(n, device=self.device, dtype=torch.long)
         self.strength = 1.0  # factor on the kick's ranges (the training curriculum's)
+        # a per-world factor on top (the terrain curriculum's push ramp, dbhl.task.env)
+        self.world_scale = torch.ones(n, device=self.device, dtype=self.dtype)
 
     def _draw(self, n: int) -> torch.Tensor:
         return sample_push_intervals(n, self.cfg.interval_mean_s, generator=self.generator,
@@ -339,8 +341,9 @@ class PushScheduler:
         n, kw = ids.numel(), {"generator": self.generator, "device": self.device,
                               "dtype": self.dtype}
         dv = torch.zeros(n, 3, device=self.device, dtype=self.dtype)
-        dv[:, :2] = self.strength * uniform(self.cfg.lin_vel_xy, (n, 2), **kw)
-        dw = self.strength * uniform(self.cfg.ang_vel, (n, 3), **kw)
+        scale = self.strength * self.world_scale[ids].unsqueeze(1)
+        dv[:, :2] = scale * uniform(self.cfg.lin_vel_xy, (n, 2), **kw)
+        dw = scale * uniform(self.cfg.ang_vel, (n, 3), **kw)
         qpos, qvel, v = self.backend.qpos, self.backend.qvel, self._vadr
         rows = ids.to(qvel.device)
         quat = qpos[rows, self._qadr + 3 : self._qadr + 7].to(self.device, self.dtype)
