@@ -392,8 +392,7 @@ class DbhlEnv(VecEnv):
             return
         ramp = (self.env_levels[ids].to(self.dtype) / c.push_full_level).clamp(max=1.0)
         scale = c.push_scale_start + (1.0 - c.push_scale_start) * ramp
-        pushes = self.randomizer.pushes
-        pushes.world_scale[ids.to(pushes.device)] = scale.to(pushes.device, pushes.dtype)
+        self.randomizer.pushes.set_world_scale(ids, scale)
 
     def _walked(self, ids: torch.Tensor) -> torch.Tensor:
         """Horizontal distance of worlds `ids` from their spawn (the curriculum's measure)."""

@@ -336,6 +336,11 @@ class PushScheduler:
         self.time_left[ids] += self._draw(ids.numel())
         return ids
 
+    def set_world_scale(self, ids: torch.Tensor, scale: torch.Tensor) -> None:
+        """The per-world factor on the kicks of worlds `ids` (the terrain curriculum's ramp)."""
+        self.world_scale[_as_ids(ids, self.backend.num_worlds, self.device)] = \
+            scale.to(self.device, self.dtype)
+
     def push(self, ids: torch.Tensor) -> None:
         """Kick worlds `ids` now with a fresh draw (also for scripted pushes in evaluation)."""
         n, kw = ids.numel(), {"generator": self.generator, "device": self.device,
