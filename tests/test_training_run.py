@@ -418,6 +418,8 @@ def test_a_fork_starts_where_its_source_stands_with_the_changed_task(tmp_path, c
     (["--learner.algorithm.value_heads", "single"], "a fork may change only"),
     (["--learner.algorithm.entropy_coef", "-1"], "--learner override"),
     (["--learner.algorithm.schedule", "cosine"], "--learner override"),
+    (["--learner.num_steps_per_env", "0"], "--learner override"),
+    (["--learner.num_steps_per_env", "4.5"], "--learner override"),
 ])
 def test_bad_fork_input_is_one_line(extra, message, tmp_path, capsys):
     run = TrainingRun.start(_tiny_settings(max_iterations=1), tmp_path / "src")
@@ -469,6 +471,30 @@ def test_a_fork_may_change_the_ppo_update_and_keeps_the_networks(tmp_path, capsy
     rates = [[g["lr"] for g in c["optimizer_state_dict"]["param_groups"]]
              for c in (source, load_checkpoint(latest_checkpoint(tmp_path / "fork")))]
     assert rates[1] == [2.5e-4] and rates[0] != [2.5e-4]
+
+
+def test_a_fork_may_change_the_rollout_length_and_counts_env_steps_from_the_fork_point(
+        tmp_path):
+    """8 worlds x 4 steps for 2 iterations (64 env steps), then a fork at 8 x 6 for 2 more:
+    the segment record, the training log and a resume of the fork all count 48 per iteration
+    on from 64, not the fork's iterations times its own rollout."""
+    from dbhl.learner.curves import write_log_csv
+    from dbhl.learner.segments import read_segments
+
+    TrainingRun.start(_tiny_settings(max_iterations=2), tmp_path / "src").train(
+        progress=False, export=False)
+    fork = TrainingRun.fork(tmp_path / "src", tmp_path / "fork", {}, max_iterations=4,
+                            learner_overrides={"num_steps_per_env": "6"})
+    fork.train(progress=False, export=False)
+    (segment,) = read_segments(tmp_path / "fork")
+    assert (segment["start_env_steps"], segment["end_env_steps"]) == (64, 64 + 2 * 48)
+    rows = write_log_csv(tmp_path / "fork").read_text().splitlines()
+    steps = {int(r.split(",")[0]): int(r.split(",")[1]) for r in rows[1:]}
+    assert steps == {2: 64 + 48, 3: 64 + 96}
+    resumed = TrainingRun.resume(tmp_path / "fork", write=False)
+    assert resumed.runner.cfg["num_steps_per_env"] == 6
+    assert json.loads((tmp_path / "fork" / "run.json").read_text())["forked_from"][
+        "changed"] == {"learner.num_steps_per_env": "6"}
 
 
 def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tmp_path, capsys):

@@ -6,6 +6,7 @@ per tag) is plotted from that."""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -73,28 +74,46 @@ def read_log_csv(path: str | os.PathLike) -> dict[str, dict[int, float]]:
     return out
 
 
+def env_steps_axis(run_dir: str | os.PathLike, steps_per_iteration: int | None = None
+                   ) -> Callable[[np.ndarray], np.ndarray]:
+    """Iterations -> env steps at their end, for this run's iterations. A fork counts on from
+    the source's env steps at the fork point (`run.json`'s `forked_from`) at its own steps per
+    iteration, which may differ from the source's (a fork may change the rollout length)."""
+    import json
+
+    run_dir = Path(run_dir)
+    if steps_per_iteration is None:
+        cfg = json.loads((run_dir / "config.json").read_text())
+        steps_per_iteration = cfg["env"]["num_envs"] * cfg["learner"]["num_steps_per_env"]
+    it0, steps0 = 0, 0
+    try:
+        fork = json.loads((run_dir / "run.json").read_text()).get("forked_from") or {}
+        it0, steps0 = int(fork["iteration"]), int(fork["env_steps"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass  # not a fork (or a fork recorded before the fork point's env steps were kept)
+    spi = int(steps_per_iteration)
+    return lambda its: steps0 + (np.asarray(its, dtype=np.int64) + 1 - it0) * spi
+
+
 def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PREFIXES,
                   steps_per_iteration: int | None = None) -> Path:
     """`train_log.csv` of the whole run (CSV + events, see `read_scalars`): one row per
     iteration, the tags starting with one of `prefixes`; written atomically."""
     import csv
     import io
-    import json
 
     from dbhl.files import atomic_path
 
     run_dir = Path(run_dir)
     scalars = {t: v for t, v in read_scalars(run_dir).items() if t.startswith(prefixes)}
-    if steps_per_iteration is None:
-        cfg = json.loads((run_dir / "config.json").read_text())
-        steps_per_iteration = cfg["env"]["num_envs"] * cfg["learner"]["num_steps_per_env"]
+    env_steps = env_steps_axis(run_dir, steps_per_iteration)
     tags = sorted(scalars)
     its = sorted({i for d in scalars.values() for i in d})
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["iteration", "env_steps", *tags])
     for it in its:
-        w.writerow([it, (it + 1) * steps_per_iteration,
+        w.writerow([it, int(env_steps(np.array([it]))[0]),
                     *(f"{scalars[t][it]:.6g}" if it in scalars[t] else "" for t in tags)])
     path = run_dir / LOG_CSV
     with atomic_path(path) as tmp:
@@ -104,7 +123,6 @@ def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PR
 
 def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
                 steps_per_iteration: int | None = None) -> Path:
-    import json
 
     import matplotlib
 
@@ -112,14 +130,12 @@ def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
     import matplotlib.pyplot as plt
 
     scalars = read_scalars(run_dir)
-    if steps_per_iteration is None:
-        cfg = json.loads((Path(run_dir) / "config.json").read_text())
-        steps_per_iteration = cfg["env"]["num_envs"] * cfg["learner"]["num_steps_per_env"]
+    env_steps = env_steps_axis(run_dir, steps_per_iteration)
 
     def xy(tag: str) -> tuple[np.ndarray, np.ndarray]:
         d = scalars.get(tag, {})
-        its = np.array(sorted(d))
-        return (its + 1) * steps_per_iteration, np.array([d[i] for i in its])
+        its = np.array(sorted(d), dtype=np.int64)
+        return env_steps(its), np.array([d[i] for i in its])
 
     fig, axes = plt.subplots(3, 3, figsize=(13, 9.5))
     for ax, (tag, title) in zip(axes.flat, PANELS, strict=False):

@@ -241,6 +241,8 @@ def _fill_notes(filled: Iterable[tuple[str, str, bool]], dropped: list[str], *, 
 # checkpoint holds (the critic's heads, the optimizer's state)
 FORKABLE_LEARNER_KEYS: tuple[str, ...] = tuple(
     f.name for f in dataclasses.fields(PpoConfig) if f.name not in ("value_heads", "optimizer"))
+# and the rollout's length: the storage is built anew for every run and not in a checkpoint
+FORKABLE_ROLLOUT_KEYS: tuple[str, ...] = ("num_steps_per_env",)
 
 
 def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> dict[str, Any]:
@@ -248,14 +250,27 @@ def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> 
     (types and ranges) as a new run's would be."""
     if not overrides:
         return train_cfg
-    keys = {}
+    keys, rollout = {}, {}
     for path in overrides:
         head, _, key = path.partition(".")
+        if path in FORKABLE_ROLLOUT_KEYS:
+            rollout[path] = overrides[path]
+            continue
         if head != "algorithm" or key not in FORKABLE_LEARNER_KEYS:
             raise DbhlError(f"--learner.{path}: a fork may change only "
+                            f"{', '.join(FORKABLE_ROLLOUT_KEYS)} and "
                             f"{', '.join('algorithm.' + k for k in FORKABLE_LEARNER_KEYS)} "
-                            "(the networks and the storage stay the source's)")
+                            "(the networks stay the source's)")
         keys[key] = overrides[path]
+    for path, value in rollout.items():
+        try:
+            steps = int(value)
+        except ValueError:
+            steps = None
+        if steps is None or str(steps) != str(value).strip() or not 1 <= steps <= 100_000:
+            raise DbhlError(f"--learner override: {path}={value!r} is out of range; allowed: "
+                            "an integer in [1, 100000]")
+        train_cfg = {**train_cfg, path: steps}
     stored = train_cfg["algorithm"]
     known = {f.name for f in dataclasses.fields(PpoConfig)}
     try:
