@@ -209,7 +209,7 @@ def scalar_curve(run_dir: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
     """(env steps, values) of a TensorBoard scalar over all event files of a run."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from dbhl.learner.run import read_run
+    from dbhl.learner.curves import env_steps_axis
 
     values: dict[int, float] = {}
     for events in sorted(Path(run_dir).glob("events.out.tfevents.*")):
@@ -217,15 +217,8 @@ def scalar_curve(run_dir: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
         acc.Reload()
         if tag in acc.Tags()["scalars"]:
             values.update({e.step: e.value for e in acc.Scalars(tag)})
-    settings = read_run(run_dir)
-    steps_per_it = _steps_per_iteration(run_dir, settings)
-    its = np.array(sorted(values))
-    return (its + 1) * steps_per_it, np.array([values[i] for i in its])
-
-
-def _steps_per_iteration(run_dir: Path, settings: Any) -> int:
-    config = json.loads((Path(run_dir) / "config.json").read_text())
-    return int(config["env"]["num_envs"]) * int(config["learner"]["num_steps_per_env"])
+    its = np.array(sorted(values), dtype=np.int64)
+    return env_steps_axis(run_dir)(its), np.array([values[i] for i in its])
 
 
 def plot_against_noise(summary: dict, path: Path) -> Path:

@@ -112,8 +112,8 @@ def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PR
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["iteration", "env_steps", *tags])
-    for it in its:
-        w.writerow([it, int(env_steps(np.array([it]))[0]),
+    for it, steps in zip(its, env_steps(np.array(its, dtype=np.int64)).tolist(), strict=True):
+        w.writerow([it, steps,
                     *(f"{scalars[t][it]:.6g}" if it in scalars[t] else "" for t in tags)])
     path = run_dir / LOG_CSV
     with atomic_path(path) as tmp:
@@ -123,7 +123,6 @@ def write_log_csv(run_dir: str | os.PathLike, prefixes: tuple[str, ...] = LOG_PR
 
 def plot_curves(run_dir: str | os.PathLike, path: str | os.PathLike,
                 steps_per_iteration: int | None = None) -> Path:
-
     import matplotlib
 
     matplotlib.use("Agg")

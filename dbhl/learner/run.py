@@ -246,8 +246,8 @@ FORKABLE_ROLLOUT_KEYS: tuple[str, ...] = ("num_steps_per_env",)
 
 
 def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> dict[str, Any]:
-    """The stored rsl-rl dict with `algorithm.<key>` overrides applied, checked by `PpoConfig`
-    (types and ranges) as a new run's would be."""
+    """The stored rsl-rl dict with `algorithm.<key>` and rollout-length overrides applied,
+    checked by `PpoConfig` and `LearnerConfig` (types and ranges) as a new run's would be."""
     if not overrides:
         return train_cfg
     keys, rollout = {}, {}
@@ -262,23 +262,17 @@ def _forked_learner(train_cfg: dict[str, Any], overrides: Mapping[str, str]) -> 
                             f"{', '.join('algorithm.' + k for k in FORKABLE_LEARNER_KEYS)} "
                             "(the networks stay the source's)")
         keys[key] = overrides[path]
-    for path, value in rollout.items():
-        try:
-            steps = int(value)
-        except ValueError:
-            steps = None
-        if steps is None or str(steps) != str(value).strip() or not 1 <= steps <= 100_000:
-            raise DbhlError(f"--learner override: {path}={value!r} is out of range; allowed: "
-                            "an integer in [1, 100000]")
-        train_cfg = {**train_cfg, path: steps}
     stored = train_cfg["algorithm"]
     known = {f.name for f in dataclasses.fields(PpoConfig)}
     try:
         ppo = apply_overrides(PpoConfig(**{k: v for k, v in stored.items() if k in known}),
                               keys)
+        # parsed and range-checked by LearnerConfig, as a new run's rollout length is
+        lengths = apply_overrides(LearnerConfig(), rollout)
     except (DbhlError, TypeError) as err:
         raise DbhlError(f"--learner override: {err}") from None
-    return {**train_cfg, "algorithm": {**stored, **{k: getattr(ppo, k) for k in keys}}}
+    return {**train_cfg, **{k: getattr(lengths, k) for k in rollout},
+            "algorithm": {**stored, **{k: getattr(ppo, k) for k in keys}}}
 
 
 def _check_learner(train_cfg: Mapping[str, Any]) -> None:
