@@ -63,3 +63,30 @@ def test_runs_without_an_export_name_the_command_that_makes_one(tmp_path, capsys
     assert main(["experiment", "table1", "--runs", f"DBHL={run}", "--out",
                  str(tmp_path / "x")]) == 2
     assert "neither an exported policy" in capsys.readouterr().err
+
+
+def test_the_terrain_level_curve_keeps_every_iteration_and_reads_a_run_without_events(tmp_path):
+    import numpy as np
+    from torch.utils.tensorboard import SummaryWriter
+
+    from dbhl.experiments.runner import scalar_curve
+    from dbhl.learner.curves import write_log_csv
+
+    tag = "Curriculum/terrain_level"
+    n = 10_050  # more than TensorBoard's default sample of 10,000 scalars per tag
+    (tmp_path / "config.json").write_text(json.dumps(
+        {"env": {"num_envs": 2}, "learner": {"num_steps_per_env": 5}}))  # 10 steps/iteration
+    with SummaryWriter(str(tmp_path)) as w:
+        for it in range(n):
+            w.add_scalar(tag, it / n, it)
+    steps, values = scalar_curve(tmp_path, tag)
+    assert len(values) == n and values[-1] == np.float32((n - 1) / n)
+    write_log_csv(tmp_path)
+    for f in tmp_path.glob("events.out.tfevents.*"):
+        f.unlink()
+    steps, values = scalar_curve(tmp_path, tag)  # the log alone, as a cloned lineage has it
+    assert len(values) == n and steps[0] == 10 and steps[-1] == 10 * n
+    empty = tmp_path / "new"
+    empty.mkdir()
+    (empty / "config.json").write_text((tmp_path / "config.json").read_text())
+    assert [len(a) for a in scalar_curve(empty, tag)] == [0, 0]

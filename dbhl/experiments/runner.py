@@ -206,19 +206,16 @@ def plot_terrain_levels(run_dirs: dict[str, list[Path]], path: Path) -> Path:
 
 
 def scalar_curve(run_dir: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps, values) of a TensorBoard scalar over all event files of a run."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    """(env steps, values) of one scalar over the whole run (`curves.read_scalars`: every
+    events file, and train_log.csv where the events are gone); empty for a run that logged
+    nothing yet."""
+    from dbhl.learner.curves import LOG_CSV, env_steps_axis, read_scalars
 
-    from dbhl.learner.curves import env_steps_axis
-
-    values: dict[int, float] = {}
-    for events in sorted(Path(run_dir).glob("events.out.tfevents.*")):
-        acc = EventAccumulator(str(events))
-        acc.Reload()
-        if tag in acc.Tags()["scalars"]:
-            values.update({e.step: e.value for e in acc.Scalars(tag)})
+    run = Path(run_dir)
+    logged = any(run.glob("events.out.tfevents.*")) or (run / LOG_CSV).is_file()
+    values = read_scalars(run).get(tag, {}) if logged else {}
     its = np.array(sorted(values), dtype=np.int64)
-    return env_steps_axis(run_dir)(its), np.array([values[i] for i in its])
+    return env_steps_axis(run)(its), np.array([values[i] for i in its])
 
 
 def plot_against_noise(summary: dict, path: Path) -> Path:
