@@ -209,11 +209,10 @@ def scalar_curve(run_dir: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
     """(env steps, values) of one scalar over the whole run (`curves.read_scalars`: every
     events file, and train_log.csv where the events are gone); empty for a run that logged
     nothing yet."""
-    from dbhl.learner.curves import LOG_CSV, env_steps_axis, read_scalars
+    from dbhl.learner.curves import env_steps_axis, has_scalars, read_scalars
 
     run = Path(run_dir)
-    logged = any(run.glob("events.out.tfevents.*")) or (run / LOG_CSV).is_file()
-    values = read_scalars(run).get(tag, {}) if logged else {}
+    values = read_scalars(run).get(tag, {}) if has_scalars(run) else {}
     its = np.array(sorted(values), dtype=np.int64)
     return env_steps_axis(run)(its), np.array([values[i] for i in its])
 

@@ -34,16 +34,26 @@ LOG_PREFIXES = ("Train/", "Curriculum/", "Episode/", "Episode_Termination/", "Ep
 WALL_CLOCK_SUFFIX = "/time"
 
 
+def event_files(run_dir: str | os.PathLike) -> list[Path]:
+    """The run's TensorBoard events files, oldest first (a resume adds one)."""
+    return sorted(Path(run_dir).glob("events.out.tfevents.*"))
+
+
+def has_scalars(run_dir: str | os.PathLike) -> bool:
+    """Whether `read_scalars` has anything to read: events, or a `train_log.csv`."""
+    return bool(event_files(run_dir)) or (Path(run_dir) / LOG_CSV).is_file()
+
+
 def read_scalars(run_dir: str | os.PathLike) -> dict[str, dict[int, float]]:
     """{tag: {iteration: value}} of the whole run: its `train_log.csv` (the iterations of earlier
     segments, e.g. a lineage cloned without its events), then every events file over it (a
     resume adds files)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    files = sorted(Path(run_dir).glob("events.out.tfevents.*"))
-    csv_path = Path(run_dir) / LOG_CSV
-    if not files and not csv_path.is_file():
+    if not has_scalars(run_dir):
         raise DbhlError(f"{str(run_dir)!r} holds no TensorBoard events (nor {LOG_CSV})")
+    files = event_files(run_dir)
+    csv_path = Path(run_dir) / LOG_CSV
     out: dict[str, dict[int, float]] = read_log_csv(csv_path) if csv_path.is_file() else {}
     for f in files:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
