@@ -17,6 +17,7 @@ from dbhl.cli.main import main
 from dbhl.errors import DbhlError
 from dbhl.eval.evaluate import evaluate, setting_terrain, write_outputs
 from dbhl.eval.metrics import rear_foot_displacement, summarize
+from dbhl.eval.push_falls import push_falls
 from dbhl.eval.rollout import Push, SimToSim, random_pushes, single_push
 from dbhl.eval.settings import EvalConfig, latency_steps, sim_settings
 from dbhl.robot.build import SOLE_SITES
@@ -155,6 +156,45 @@ def test_a_forward_fall_counts_the_feet_not_the_topple(zero_policy):
     assert summarize(out.x_displacement)["mxd"] < summarize(out.x_at_fall)["mxd"] - 0.4
 
 
+def test_each_fall_is_put_down_to_the_push_before_it():
+    # world 0: kicked 0.5 m/s sideways at 1 s, down at 1.6 s; world 1: kicked at 1 s and 5 s,
+    # down 4 s after the second (past the window); world 2: kicked at 2 s, again at 2.5 s, down
+    # at 3.0 s (the second push's), a third push at 4 s after the fall; world 3 never falls
+    inf = np.inf
+    times = np.array([[1.0, 1.0, 2.5, 3.0], [inf, 5.0, 2.0, inf], [inf, inf, 4.0, inf]])
+    dv = np.zeros((3, 4, 2))
+    dv[0, :, 1] = [0.5, 0.1, 0.4, -0.2]
+    dv[1, 1, 1], dv[1, 2, 1], dv[2, 2, 1] = -0.35, 0.2, 0.55
+    dv[0, 2, 0] = 0.5
+    out = push_falls(times, dv, np.array([1.6, 9.0, 3.0, inf]), 0.6)
+    assert out["falls"] == 3 and out["falls_after_a_push"] == 2 and out["pushes"] == 6
+    assert out["median_s_to_fall"] == pytest.approx(0.55)  # 0.6 and 0.5 s
+    lateral = [(b["from"], b["to"], b["pushes"], b["falls_after"]) for b in out["by_lateral"]]
+    assert lateral == [(0.0, 0.15, 1, 0), (0.15, 0.3, 2, 0), (0.3, 0.45, 2, 1),
+                       (0.45, 0.6, 1, 1)]
+    forward = [(b["pushes"], b["falls_after"]) for b in out["by_forward"]]
+    assert forward == [(0, 0), (0, 0), (5, 1), (1, 1)]  # -0.6..-0.3, .., 0.3..0.6
+    with pytest.raises(DbhlError, match="do not match"):
+        push_falls(times, dv, np.zeros(3), 0.6)
+
+
+def test_a_kick_too_hard_for_a_narrow_path_is_the_push_its_fall_follows(zero_policy):
+    """The PD holding the default pose on the 0.25 m path (it topples by itself after ~1.6 s):
+    kicked sideways at 1.2 m/s it is down within 0.8 s, kicked at 0.05 m/s it still stands
+    at 1.2 s; only the first fall is put down to its kick."""
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    runner = SimToSim(policy, setting_terrain("flat", 0.25, EvalConfig()), 2,
+                      timestep=sim.timestep, substeps=sim.substeps)
+    kick = Push(np.full((1, 2), 0.1), np.array([[[0.0, 1.2], [0.0, 0.05]]]))
+    out = runner.run(1.2, 0.0, push=kick)
+    assert out.fell.tolist() == [True, False]
+    res = push_falls(kick.times, kick.delta_v, out.fall_time, 1.2)
+    assert res["falls_after_a_push"] == 1 and res["pushes"] == 2
+    assert [b["falls_after"] for b in res["by_lateral"]] == [0, 0, 0, 1]
+    assert 0.1 < res["median_s_to_fall"] < 1.1
+
+
 def _record_physics(runner: SimToSim) -> dict[str, list]:
     """Step the runner's sim one physics step at a time and record, per physics step, the ctrl
     it held, the joint state before it and the actuator force MuJoCo applied in it; and per
@@ -281,6 +321,13 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     assert "latency 10 ms, start noise ±0.1 rad" in table
     falls = [f"{res[t][w]['falls']}/3" for t in ("flat", "stairs") for w in ("0.25", "0.35")]
     assert "| policy | falls | " + " | ".join(falls) + " |" in table
+    # the pushed setting says which pushes its falls followed; stairs are not pushed
+    for w in ("0.25", "0.35"):
+        pf = res["flat"][w]["push_falls"]
+        assert pf["falls"] == res["flat"][w]["falls"] >= pf["falls_after_a_push"]
+        assert "push_falls" not in res["stairs"][w]
+        assert f"| flat {w} | {pf['falls_after_a_push']}/{pf['falls']} |" in table
+    assert "Falls after a push" in table
     assert paths["plot"].stat().st_size > 1000
 
 

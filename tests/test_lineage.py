@@ -7,7 +7,7 @@ import json
 import pytest
 
 from dbhl.errors import DbhlError
-from dbhl.experiments.lineage import markdown_tables, narrow, update_lineage, walks
+from dbhl.experiments.lineage import markdown_tables, narrow, setting_metrics, update_lineage, walks
 from dbhl.learner.run import TrainingRun, TrainSettings
 from dbhl.learner.segments import read_segments
 
@@ -113,6 +113,18 @@ def test_milestones_from_results():
     assert not walks({**good, "stand": res(1.0, mxd=5.81)})  # upright, but it walked off
     assert narrow({"narrow": res(0.9), "narrow_30": res(0.8), "realworld": res(0.8)})
     assert not narrow({"narrow": res(0.9), "narrow_30": res(0.79), "realworld": res(0.8)})
+
+
+def test_a_pushed_setting_keeps_which_pushes_its_falls_followed():
+    pushed = {"window_s": 3.0, "pushes": 5, "falls": 2, "falls_after_a_push": 2}
+    report = {"results": {
+        "flat": {"0.35": {"success_rate": 0.5, "success_std": 0.5, "mxd": 3.0, "falls": 2,
+                          "episodes": 4, "unstable": 0, "push_falls": pushed}},
+        "slope": {"0.35": {"success_rate": 1.0, "mxd": 5.0, "falls": 0, "episodes": 4}}}}
+    metrics = setting_metrics(report)
+    assert metrics["flat_0.35"] == {"success_rate": 0.5, "mxd": 3.0, "falls": 2, "episodes": 4,
+                                    "push_falls": pushed}
+    assert "push_falls" not in metrics["slope_0.35"]
 
 
 def test_not_a_run(tmp_path):

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from dbhl.eval.metrics import summarize
+from dbhl.eval.push_falls import push_falls, push_falls_table
 from dbhl.eval.report import plot_against_width, table1, width_key
 from dbhl.eval.rollout import SimToSim, random_pushes, single_push
 from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, latency_steps, sim_settings
@@ -65,9 +66,12 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
                          start_noise=cfg.start_noise, rng=spawn_rng)
         timings.append(time.perf_counter() - start)
         key = width_key(width if width is not None else _track_width(terrain_name))
-        results.setdefault(terrain_name, {})[key] = {
-            **summarize(out.x_displacement), "falls": int(out.fell.sum()),
-            "unstable": out.unstable}
+        entry = {**summarize(out.x_displacement), "falls": int(out.fell.sum()),
+                 "unstable": out.unstable}
+        if push is not None:
+            entry["push_falls"] = push_falls(push.times, push.delta_v, out.fall_time,
+                                             cfg.push.max_velocity)
+        results.setdefault(terrain_name, {})[key] = entry
     if bar is not None:
         bar.close()
     return {"policy": str(policy_path), "source": policy.contract.get("source", {}),
@@ -91,8 +95,15 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
               "setting; x-displacement = the rear foot's x before the fall; success = "
               "x-displacement >= 4 m; falls = episodes that fell."
               "\n\n")
+    pushed = {f"{t} {w}": m["push_falls"] for t, by_width in report["results"].items()
+              for w, m in by_width.items() if "push_falls" in m}
+    footer = "" if not pushed else (
+        "\n\nFalls after a push (a fall within "
+        f"{next(iter(pushed.values()))['window_s']:g} s of a push and before the next one): "
+        "falls so followed / all falls, and per size of the push's lateral component the "
+        "falls that followed / the pushes.\n\n" + push_falls_table(pushed))
     (out / "table1.md").write_text(header + table1(report["results"],
-                                                   {name: report["results"]}) + "\n")
+                                                   {name: report["results"]}) + footer + "\n")
     paths["table"] = out / "table1.md"
     paths["plot"] = plot_against_width(report["results"], out / "width.png",
                                        {name: report["results"]})

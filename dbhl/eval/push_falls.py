@@ -1,0 +1,68 @@
+"""Which pushes the falls follow: a pushed setting's falls attributed to the kick before them.
+
+A fall is put down to a push when it comes after that push, within `window_s`, and before the
+world's next push; a push at or after the world's fall does not count. Each push is binned by
+its lateral (|Δv_y|) and its forward (Δv_x) component over the push range, so a table shows the
+share of the pushes of each size that a fall followed: on a path too narrow to step out on,
+that is what separates a policy that loses its balance from one that walks too slowly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dbhl.errors import DbhlError
+
+FALL_WINDOW_S = 3.0  # s: a walking H1-2 that a push topples is down within ~1 s
+NUM_BINS = 4
+
+
+def push_falls(times: np.ndarray, delta_v: np.ndarray, fall_time: np.ndarray,
+               max_velocity: float, *, window_s: float = FALL_WINDOW_S,
+               num_bins: int = NUM_BINS) -> dict:
+    """`times` (K, N) s per world (inf: none), `delta_v` (K, N, 2) world xy m/s, `fall_time`
+    (N,) s (inf: never fell). Returns the counts as plain JSON types."""
+    times = np.asarray(times, dtype=np.float64)
+    delta_v = np.asarray(delta_v, dtype=np.float64)
+    fall_time = np.asarray(fall_time, dtype=np.float64).reshape(-1)
+    if times.ndim != 2 or delta_v.shape != (*times.shape, 2) or \
+            fall_time.shape != (times.shape[1],):
+        raise DbhlError(f"pushes of shape {times.shape} / {delta_v.shape} do not match "
+                        f"{fall_time.shape[0]} worlds' fall times")
+    if max_velocity <= 0:
+        raise DbhlError(f"max_velocity={max_velocity}; allowed: > 0")
+    order = np.argsort(times, axis=0)  # each world's pushes in time order
+    t = np.take_along_axis(times, order, 0)
+    dv = np.take_along_axis(delta_v, order[..., None], 0)
+    next_t = np.vstack([t[1:], np.full((1, t.shape[1]), np.inf)])
+    applied = np.isfinite(t) & (t < fall_time[None])
+    followed = applied & (fall_time[None] < np.minimum(next_t, t + window_s))
+    lateral, forward = np.abs(dv[..., 1][applied]), dv[..., 0][applied]
+    fell = followed[applied]
+    delay = np.broadcast_to(fall_time[None], t.shape)[followed] - t[followed]
+
+    def binned(values: np.ndarray, low: float) -> list[dict]:
+        edges = np.round(np.linspace(low, max_velocity, num_bins + 1), 6)
+        idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, num_bins - 1)
+        return [{"from": float(edges[i]), "to": float(edges[i + 1]),
+                 "pushes": int((idx == i).sum()), "falls_after": int(fell[idx == i].sum())}
+                for i in range(num_bins)]
+
+    return {"window_s": float(window_s), "pushes": int(applied.sum()),
+            "falls": int(np.isfinite(fall_time).sum()), "falls_after_a_push": int(fell.sum()),
+            "median_s_to_fall": float(np.median(delay)) if delay.size else None,
+            "by_lateral": binned(lateral, 0.0), "by_forward": binned(forward, -max_velocity)}
+
+
+def push_falls_table(entries: dict[str, dict]) -> str:
+    """Markdown: per pushed setting, the share of the pushes of each lateral size a fall
+    followed (`entries` {setting name: push_falls(...)})."""
+    first = next(iter(entries.values()))
+    head = "| setting | falls after a push | " + " | ".join(
+        f"\\|Δv_y\\| {b['from']:.2f}–{b['to']:.2f}" for b in first["by_lateral"]) + " |"
+    rows = [head, "|---|---:|" + "---:|" * len(first["by_lateral"])]
+    for name, e in entries.items():
+        cells = [f"{b['falls_after']}/{b['pushes']}" for b in e["by_lateral"]]
+        rows.append(f"| {name} | {e['falls_after_a_push']}/{e['falls']} | " +
+                    " | ".join(cells) + " |")
+    return "\n".join(rows)
