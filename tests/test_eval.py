@@ -166,7 +166,7 @@ def test_each_fall_is_put_down_to_the_push_before_it():
     dv[0, :, 1] = [0.5, 0.1, 0.4, -0.2]
     dv[1, 1, 1], dv[1, 2, 1], dv[2, 2, 1] = -0.35, 0.2, 0.55
     dv[0, 2, 0] = 0.5
-    out = push_falls(times, dv, np.array([1.6, 9.0, 3.0, inf]), 0.6)
+    out = push_falls(Push(times, dv), np.array([1.6, 9.0, 3.0, inf]), 0.6)
     assert out["falls"] == 3 and out["falls_after_a_push"] == 2 and out["pushes"] == 6
     assert out["median_s_to_fall"] == pytest.approx(0.55)  # 0.6 and 0.5 s
     lateral = [(b["from"], b["to"], b["pushes"], b["falls_after"]) for b in out["by_lateral"]]
@@ -175,7 +175,7 @@ def test_each_fall_is_put_down_to_the_push_before_it():
     forward = [(b["pushes"], b["falls_after"]) for b in out["by_forward"]]
     assert forward == [(0, 0), (0, 0), (5, 1), (1, 1)]  # -0.6..-0.3, .., 0.3..0.6
     with pytest.raises(DbhlError, match="do not match"):
-        push_falls(times, dv, np.zeros(3), 0.6)
+        push_falls(Push(times, dv), np.zeros(3), 0.6)
 
 
 def test_a_kick_too_hard_for_a_narrow_path_is_the_push_its_fall_follows(zero_policy):
@@ -189,7 +189,7 @@ def test_a_kick_too_hard_for_a_narrow_path_is_the_push_its_fall_follows(zero_pol
     kick = Push(np.full((1, 2), 0.1), np.array([[[0.0, 1.2], [0.0, 0.05]]]))
     out = runner.run(1.2, 0.0, push=kick)
     assert out.fell.tolist() == [True, False]
-    res = push_falls(kick.times, kick.delta_v, out.fall_time, 1.2)
+    res = push_falls(kick, out.fall_time, 1.2)
     assert res["falls_after_a_push"] == 1 and res["pushes"] == 2
     assert [b["falls_after"] for b in res["by_lateral"]] == [0, 0, 0, 1]
     assert 0.1 < res["median_s_to_fall"] < 1.1

@@ -12,18 +12,18 @@ from __future__ import annotations
 import numpy as np
 
 from dbhl.errors import DbhlError
+from dbhl.eval.rollout import Push
 
 FALL_WINDOW_S = 3.0  # s: a walking H1-2 that a push topples is down within ~1 s
 NUM_BINS = 4
 
 
-def push_falls(times: np.ndarray, delta_v: np.ndarray, fall_time: np.ndarray,
-               max_velocity: float, *, window_s: float = FALL_WINDOW_S,
-               num_bins: int = NUM_BINS) -> dict:
-    """`times` (K, N) s per world (inf: none), `delta_v` (K, N, 2) world xy m/s, `fall_time`
-    (N,) s (inf: never fell). Returns the counts as plain JSON types."""
-    times = np.asarray(times, dtype=np.float64)
-    delta_v = np.asarray(delta_v, dtype=np.float64)
+def push_falls(push: Push, fall_time: np.ndarray, max_velocity: float, *,
+               window_s: float = FALL_WINDOW_S, num_bins: int = NUM_BINS) -> dict:
+    """`push` the rollout's kicks, `fall_time` (N,) s (inf: never fell). Returns the counts as
+    plain JSON types."""
+    times = np.asarray(push.times, dtype=np.float64)
+    delta_v = np.asarray(push.delta_v, dtype=np.float64)
     fall_time = np.asarray(fall_time, dtype=np.float64).reshape(-1)
     if times.ndim != 2 or delta_v.shape != (*times.shape, 2) or \
             fall_time.shape != (times.shape[1],):
