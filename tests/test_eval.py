@@ -186,10 +186,17 @@ def test_a_kick_too_hard_for_a_narrow_path_is_the_push_its_fall_follows(zero_pol
     sim = sim_settings("eval", policy.contract)
     runner = SimToSim(policy, setting_terrain("flat", 0.25, EvalConfig()), 2,
                       timestep=sim.timestep, substeps=sim.substeps)
-    kick = Push(np.full((1, 2), 0.1), np.array([[[0.0, 1.2], [0.0, 0.05]]]))
+    dt = policy.control_dt
+    # drawn between two control steps, the kicks land at the next one; the third, drawn after
+    # the episode's end, never does
+    kick = Push(np.array([[0.1 + 0.3 * dt] * 2, [5.0, 5.0]]),
+                np.array([[[0.0, 1.2], [0.0, 0.05]], [[0.0, 0.5], [0.0, 0.5]]]))
     out = runner.run(1.2, 0.0, push=kick)
     assert out.fell.tolist() == [True, False]
-    res = push_falls(kick, out.fall_time, 1.2)
+    landed = np.ceil(0.1 / dt + 0.3) * dt
+    np.testing.assert_allclose(out.pushes.times, [[landed] * 2, [np.inf] * 2])
+    np.testing.assert_array_equal(out.pushes.delta_v, kick.delta_v)
+    res = push_falls(out.pushes, out.fall_time, 1.2)
     assert res["falls_after_a_push"] == 1 and res["pushes"] == 2
     assert [b["falls_after"] for b in res["by_lateral"]] == [0, 0, 0, 1]
     assert 0.1 < res["median_s_to_fall"] < 1.1

@@ -69,7 +69,7 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
         entry = {**summarize(out.x_displacement), "falls": int(out.fell.sum()),
                  "unstable": out.unstable}
         if push is not None:
-            entry["push_falls"] = push_falls(push, out.fall_time, cfg.push.max_velocity)
+            entry["push_falls"] = push_falls(out.pushes, out.fall_time, cfg.push.max_velocity)
         results.setdefault(terrain_name, {})[key] = entry
     if bar is not None:
         bar.close()

@@ -20,8 +20,9 @@ NUM_BINS = 4
 
 def push_falls(push: Push, fall_time: np.ndarray, max_velocity: float, *,
                window_s: float = FALL_WINDOW_S, num_bins: int = NUM_BINS) -> dict:
-    """`push` the rollout's kicks, `fall_time` (N,) s (inf: never fell). Returns the counts as
-    plain JSON types."""
+    """`push` the kicks as the rollout applied them (`EpisodeBatch.pushes`: each at the control
+    step it landed on), `fall_time` (N,) s (inf: never fell). Returns the counts as plain JSON
+    types."""
     times = np.asarray(push.times, dtype=np.float64)
     delta_v = np.asarray(push.delta_v, dtype=np.float64)
     fall_time = np.asarray(fall_time, dtype=np.float64).reshape(-1)

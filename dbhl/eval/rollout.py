@@ -47,6 +47,14 @@ MIN_BASE_HEIGHT = 0.4  # m above the walkway top
 FOOT_DROP = 0.25  # m below the walkway top
 
 
+@dataclass(frozen=True)
+class Push:
+    """Velocity kicks of the pelvis: at `times` (s), add `delta_v` (world xy, m/s)."""
+
+    times: np.ndarray  # (K, N) s per world, inf = none
+    delta_v: np.ndarray  # (K, N, 2)
+
+
 @dataclass
 class EpisodeBatch:
     """The outcome of one batch of episodes."""
@@ -66,14 +74,7 @@ class EpisodeBatch:
     height: np.ndarray | None = None  # (T + 1, N) pelvis height above the walkway top (m)
     fallen: np.ndarray | None = None  # (T + 1, N) bool, fallen by that step
     unstable: int = 0
-
-
-@dataclass(frozen=True)
-class Push:
-    """Velocity kicks of the pelvis: at `times` (s), add `delta_v` (N, 2) world xy m/s."""
-
-    times: np.ndarray  # (K, N) s per world, inf = none
-    delta_v: np.ndarray  # (K, N, 2)
+    pushes: Push | None = None  # the kicks as applied: times when each landed, inf never
 
 
 def random_pushes(num_envs: int, duration_s: float, max_velocity: float,
@@ -159,6 +160,9 @@ class SimToSim:
         forward, tilts, heights, fallen = [x0.copy()], [tilt0], [height0], [fell.copy()]
         rears = [rear0.copy()]
         pushed = np.zeros(push.times.shape, dtype=bool) if push is not None else None
+        # a kick lands at the start of the first control step at or after its time; one the
+        # episode never reaches stays inf
+        landed = np.full(push.times.shape, np.inf) if push is not None else None
         unstable_total = 0
         for k in range(steps):
             t = k * p.control_dt
@@ -178,6 +182,7 @@ class SimToSim:
                     kick = (push.delta_v * due[..., None]).sum(0)
                     self.sim.qvel[:, :2] += torch.as_tensor(kick)
                     pushed |= due
+                    landed[due] = t
             bad = np.zeros(n, dtype=bool)
             for target, nstep in ((held, split), (due_now, self.substeps - split)):
                 if nstep:
@@ -218,7 +223,8 @@ class SimToSim:
                 break
         out = EpisodeBatch(walked.value.copy(), fell, fall_time, duration_s,
                            x_at_fall=np.where(fell, x_at_fall, np.nan), spawn_qpos=qpos,
-                           unstable=unstable_total)
+                           unstable=unstable_total,
+                           pushes=None if push is None else Push(landed, push.delta_v))
         if record:
             out.times, out.zmp_distance = np.array(times), np.array(zmp_d)
             out.lateral = np.array(lateral)
