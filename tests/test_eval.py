@@ -146,6 +146,11 @@ def test_a_forward_fall_counts_the_feet_not_the_topple(zero_policy):
     pelvis = runner.model.body("pelvis").id
     xmat = runner.sim.data_field("xmat").numpy()[:, pelvis].reshape(-1, 3, 3)
     np.testing.assert_allclose(out.tilt[-1], np.arccos(xmat[:, 2, 2]), atol=1e-9)
+    # both are down at the last step, and by the tilt alone: past 1 rad there and not the step
+    # before, the pelvis still well up, the soles on the path
+    assert (out.fall_time == out.fall_time[0]).all()
+    assert (out.tilt[-1] > 1.0).all() and (out.tilt[-2] < 1.0).all()
+    assert out.fall_cause_counts() == {"tilt": 2, "low": 0, "foot_off": 0, "unstable": 0}
     xpos = runner.sim.data_field("xpos").numpy()[:, pelvis]
     np.testing.assert_allclose(out.forward[-1], xpos[:, 0], atol=1e-9)
     # the rear foot is the smaller x of MuJoCo's two sole sites
@@ -335,6 +340,12 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
         assert "push_falls" not in res["stairs"][w]
         assert f"| flat {w} | {pf['falls_after_a_push']}/{pf['falls']} |" in table
     assert "Falls after a push" in table
+    # every fall has a cause, each cause counts falls only
+    for by_width in res.values():
+        for m in by_width.values():
+            causes = m["fall_causes"]
+            assert set(causes) == {"tilt", "low", "foot_off", "unstable"}
+            assert max(causes.values()) <= m["falls"] <= sum(causes.values())
     assert paths["plot"].stat().st_size > 1000
 
 

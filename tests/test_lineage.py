@@ -115,16 +115,19 @@ def test_milestones_from_results():
     assert not narrow({"narrow": res(0.9), "narrow_30": res(0.79), "realworld": res(0.8)})
 
 
-def test_a_pushed_setting_keeps_which_pushes_its_falls_followed():
+def test_a_pushed_setting_keeps_which_pushes_its_falls_followed_and_what_ended_them():
     pushed = {"window_s": 3.0, "pushes": 5, "falls": 2, "falls_after_a_push": 2}
+    causes = {"tilt": 1, "low": 0, "foot_off": 1, "unstable": 0}
     report = {"results": {
         "flat": {"0.35": {"success_rate": 0.5, "success_std": 0.5, "mxd": 3.0, "falls": 2,
-                          "episodes": 4, "unstable": 0, "push_falls": pushed}},
+                          "episodes": 4, "unstable": 0, "push_falls": pushed,
+                          "fall_causes": causes}},
         "slope": {"0.35": {"success_rate": 1.0, "mxd": 5.0, "falls": 0, "episodes": 4}}}}
     metrics = setting_metrics(report)
     assert metrics["flat_0.35"] == {"success_rate": 0.5, "mxd": 3.0, "falls": 2, "episodes": 4,
-                                    "push_falls": pushed}
-    assert "push_falls" not in metrics["slope_0.35"]
+                                    "push_falls": pushed, "fall_causes": causes}
+    assert "push_falls" not in metrics["slope_0.35"]  # an older report: kept as it was
+    assert "fall_causes" not in metrics["slope_0.35"]
 
 
 def test_not_a_run(tmp_path):

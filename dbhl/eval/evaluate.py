@@ -67,7 +67,7 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
         timings.append(time.perf_counter() - start)
         key = width_key(width if width is not None else _track_width(terrain_name))
         entry = {**summarize(out.x_displacement), "falls": int(out.fell.sum()),
-                 "unstable": out.unstable}
+                 "unstable": out.unstable, "fall_causes": out.fall_cause_counts()}
         if push is not None:
             entry["push_falls"] = push_falls(out.pushes, out.fall_time, cfg.push.max_velocity)
         results.setdefault(terrain_name, {})[key] = entry

@@ -45,6 +45,9 @@ from dbhl.terrain.terrain import Terrain
 MAX_TILT = 1.0  # rad (the task's termination)
 MIN_BASE_HEIGHT = 0.4  # m above the walkway top
 FOOT_DROP = 0.25  # m below the walkway top
+# what ended an episode, as EpisodeBatch.fall_causes' columns: the pelvis tilted, the pelvis
+# dropped, a foot went over the edge, the physics went unstable
+FALL_CAUSES = ("tilt", "low", "foot_off", "unstable")
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,13 @@ class EpisodeBatch:
     fallen: np.ndarray | None = None  # (T + 1, N) bool, fallen by that step
     unstable: int = 0
     pushes: Push | None = None  # the kicks as applied: times when each landed, inf never
+    # (N, 4) bool, the FALL_CAUSES that held at the step the fall was detected (several can)
+    fall_causes: np.ndarray | None = None
+
+    def fall_cause_counts(self) -> dict[str, int]:
+        """How many falls each of FALL_CAUSES ended (several can hold at once, so the counts
+        can sum past the falls)."""
+        return {name: int(self.fall_causes[:, i].sum()) for i, name in enumerate(FALL_CAUSES)}
 
 
 def random_pushes(num_envs: int, duration_s: float, max_velocity: float,
@@ -149,6 +159,7 @@ class SimToSim:
         last_action = np.zeros((n, p.num_actions))
         fell = np.zeros(n, dtype=bool)
         fall_time = np.full(n, np.inf)
+        causes = np.zeros((n, len(FALL_CAUSES)), dtype=bool)
         x_at_fall = np.zeros(n)
         steps = int(round(duration_s / p.control_dt))
         # latency d = lag * substeps + split physics steps: in control step k the target of
@@ -196,8 +207,10 @@ class SimToSim:
             x_now = np.where(bad, x_prev, self._sensor("pelvis_pos")[:, 0])
             rear_now = np.where(bad, rear_prev, self._rear_x())
             rear_prev = rear_now
-            now = self._fallen() | bad
+            conditions = np.column_stack([self._fall_conditions(), bad])
+            now = conditions.any(1)
             new = now & ~fell
+            causes[new] = conditions[new]
             x_at_fall[new] = x_now[new] - x0[new]
             x_prev = x_now
             fall_time[new] = t + p.control_dt
@@ -224,7 +237,8 @@ class SimToSim:
         out = EpisodeBatch(walked.value.copy(), fell, fall_time, duration_s,
                            x_at_fall=np.where(fell, x_at_fall, np.nan), spawn_qpos=qpos,
                            unstable=unstable_total,
-                           pushes=None if push is None else Push(landed, push.delta_v))
+                           pushes=None if push is None else Push(landed, push.delta_v),
+                           fall_causes=causes)
         if record:
             out.times, out.zmp_distance = np.array(times), np.array(zmp_d)
             out.lateral = np.array(lateral)
@@ -277,7 +291,9 @@ class SimToSim:
         height = pos[:, 2] - self.queries.centreline_top(pos[:, 0])
         return np.arccos(cos), np.asarray(height, dtype=np.float64)
 
-    def _fallen(self) -> np.ndarray:
+    def _fall_conditions(self) -> np.ndarray:
+        """(N, 3) bool: the pelvis tilted past MAX_TILT, the pelvis below MIN_BASE_HEIGHT (or
+        its state not finite), a sole FOOT_DROP below the walkway top (FALL_CAUSES' order)."""
         pos = self._sensor("pelvis_pos")
         r = quat_to_matrix(self._sensor("pelvis_quat"))
         tilt = r[:, 2, 2] < math.cos(MAX_TILT)
@@ -286,7 +302,7 @@ class SimToSim:
         tops = self.queries.centreline_top(soles[..., 0].reshape(-1)).reshape(-1, 2)
         off = (soles[..., 2] < tops - FOOT_DROP).any(1)
         finite = np.isfinite(pos).all(1)
-        return tilt | low | off | ~finite
+        return np.stack([tilt, low | ~finite, off], 1)
 
     def _zmp_distance(self) -> np.ndarray:
         """The paper's ZMP distance of every world from MuJoCo's foot contact sensors (the

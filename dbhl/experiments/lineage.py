@@ -88,10 +88,12 @@ def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *
 
 
 def setting_metrics(report: dict) -> dict[str, dict[str, Any]]:
-    """`terrain_width` -> success rate, MXD, falls and episodes of an evaluation report, and a
-    pushed setting's push_falls (which pushes its falls followed, dbhl.eval.push_falls)."""
-    return {f"{terrain}_{width}": {k: m[k] for k in ("success_rate", "mxd", "falls", "episodes",
-                                                     "push_falls") if k in m}
+    """`terrain_width` -> success rate, MXD, falls, what ended them and episodes of an
+    evaluation report, and a pushed setting's push_falls (which pushes its falls followed,
+    dbhl.eval.push_falls)."""
+    return {f"{terrain}_{width}": {k: m[k] for k in ("success_rate", "mxd", "falls",
+                                                     "fall_causes", "episodes", "push_falls")
+                                   if k in m}
             for terrain, by_width in report["results"].items() for width, m in by_width.items()}
 
 
