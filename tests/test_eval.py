@@ -179,6 +179,18 @@ def test_each_fall_is_put_down_to_the_push_before_it():
                        (0.45, 0.6, 1, 1)]
     forward = [(b["pushes"], b["falls_after"]) for b in out["by_forward"]]
     assert forward == [(0, 0), (0, 0), (5, 1), (1, 1)]  # -0.6..-0.3, .., 0.3..0.6
+    assert "by_offset" not in out  # the kicks as drawn carry no offsets
+    # where each kick landed (|y| m off the centreline); world 2's third, after its fall, and
+    # the NaNs of kicks that never landed are not counted
+    offset = np.array([[0.02, -0.05, 0.08, 0.0], [np.nan, 0.12, 0.07, np.nan],
+                       [np.nan, np.nan, 0.15, np.nan]])
+    out = push_falls(Push(times, dv, offset), np.array([1.6, 9.0, 3.0, inf]), 0.6)
+    rows = [(b["from"], b["to"], b["strong"]["pushes"], b["strong"]["falls_after"],
+             b["weak"]["pushes"], b["weak"]["falls_after"]) for b in out["by_offset"]]
+    assert rows == [(0.0, 0.03, 1, 1, 1, 0), (0.03, 0.06, 0, 0, 1, 0), (0.06, 0.1, 1, 1, 1, 0),
+                    (0.1, None, 1, 0, 0, 0)]
+    # the strong kicks toward the side the robot already stood off to: worlds 0 and 2, not 1's
+    assert out["strong_toward_offset"] == {"pushes": 2, "falls_after": 2}
     with pytest.raises(DbhlError, match="do not match"):
         push_falls(Push(times, dv), np.zeros(3), 0.6)
 
@@ -192,19 +204,29 @@ def test_a_kick_too_hard_for_a_narrow_path_is_the_push_its_fall_follows(zero_pol
     runner = SimToSim(policy, setting_terrain("flat", 0.25, EvalConfig()), 2,
                       timestep=sim.timestep, substeps=sim.substeps)
     dt = policy.control_dt
-    # drawn between two control steps, the kicks land at the next one; the third, drawn after
-    # the episode's end, never does
-    kick = Push(np.array([[0.1 + 0.3 * dt] * 2, [5.0, 5.0]]),
-                np.array([[[0.0, 1.2], [0.0, 0.05]], [[0.0, 0.5], [0.0, 0.5]]]))
-    out = runner.run(1.2, 0.0, push=kick)
+    # drawn between two control steps, the kicks land at the next one; world 0's second, drawn
+    # after the episode's end, never does; world 1's second lands where the first left it
+    kick = Push(np.array([[0.1 + 0.3 * dt] * 2, [5.0, 0.6 + 0.3 * dt]]),
+                np.array([[[0.0, 1.2], [0.0, 0.05]], [[0.0, 0.5], [0.0, 0.05]]]))
+    out = runner.run(1.2, 0.0, push=kick, record=True)
     assert out.fell.tolist() == [True, False]
     landed = np.ceil(0.1 / dt + 0.3) * dt
-    np.testing.assert_allclose(out.pushes.times, [[landed] * 2, [np.inf] * 2])
+    second = np.ceil(0.6 / dt + 0.3) * dt
+    np.testing.assert_allclose(out.pushes.times, [[landed] * 2, [np.inf, second]])
     np.testing.assert_array_equal(out.pushes.delta_v, kick.delta_v)
+    # the offset is the pelvis y at the start of the landing step: the trace one step before
+    k = int(round(second / dt))
+    assert out.times[k - 1] == pytest.approx(second)
+    assert out.pushes.offset[1, 1] == pytest.approx(out.lateral[k - 1, 1], abs=1e-12)
+    assert out.pushes.offset[1, 1] > 0.005  # moved by the first kick
+    assert np.isnan(out.pushes.offset[1, 0]) and abs(out.pushes.offset[0]).max() < 1e-3
     res = push_falls(out.pushes, out.fall_time, 1.2)
-    assert res["falls_after_a_push"] == 1 and res["pushes"] == 2
+    assert res["falls_after_a_push"] == 1 and res["pushes"] == 3
     assert [b["falls_after"] for b in res["by_lateral"]] == [0, 0, 0, 1]
     assert 0.1 < res["median_s_to_fall"] < 1.1
+    centred = res["by_offset"][0]  # the first kicks land on the centreline
+    assert centred["strong"] == {"pushes": 1, "falls_after": 1}
+    assert centred["weak"]["pushes"] + res["by_offset"][1]["weak"]["pushes"] == 2
 
 
 def _record_physics(runner: SimToSim) -> dict[str, list]:

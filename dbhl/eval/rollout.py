@@ -56,6 +56,9 @@ class Push:
 
     times: np.ndarray  # (K, N) s per world, inf = none
     delta_v: np.ndarray  # (K, N, 2)
+    # (K, N) m, as applied only (EpisodeBatch.pushes): the pelvis's y off the track's centreline
+    # when each kick landed, NaN where none did
+    offset: np.ndarray | None = None
 
 
 @dataclass
@@ -174,6 +177,7 @@ class SimToSim:
         # a kick lands at the start of the first control step at or after its time; one the
         # episode never reaches stays inf
         landed = np.full(push.times.shape, np.inf) if push is not None else None
+        offset = np.full(push.times.shape, np.nan) if push is not None else None
         unstable_total = 0
         for k in range(steps):
             t = k * p.control_dt
@@ -194,6 +198,7 @@ class SimToSim:
                     self.sim.qvel[:, :2] += torch.as_tensor(kick)
                     pushed |= due
                     landed[due] = t
+                    offset[due] = np.broadcast_to(self._sensor("pelvis_pos")[:, 1], due.shape)[due]
             bad = np.zeros(n, dtype=bool)
             for target, nstep in ((held, split), (due_now, self.substeps - split)):
                 if nstep:
@@ -237,7 +242,7 @@ class SimToSim:
         out = EpisodeBatch(walked.value.copy(), fell, fall_time, duration_s,
                            x_at_fall=np.where(fell, x_at_fall, np.nan), spawn_qpos=qpos,
                            unstable=unstable_total,
-                           pushes=None if push is None else Push(landed, push.delta_v),
+                           pushes=None if push is None else Push(landed, push.delta_v, offset),
                            fall_causes=causes)
         if record:
             out.times, out.zmp_distance = np.array(times), np.array(zmp_d)
