@@ -89,6 +89,7 @@ def test_all_rows_off_is_the_nominal_model(model):
 @pytest.mark.parametrize("make", [
     lambda: PushConfig(lin_vel_xy=(0.6, -0.6)),
     lambda: PushConfig(ang_vel=(0.8, -0.8)),
+    lambda: PushConfig(lin_vel_y=(0.9, -0.9)),
     lambda: PushConfig(interval_mean_s=0.0),
     lambda: ActionDelayConfig(delay_ms=(20.0, 4.0)),
     lambda: ActionDelayConfig(delay_ms=(-1.0, 4.0)),
@@ -323,6 +324,20 @@ def test_pushes_kick_the_base_at_their_times(model):
     torch.testing.assert_close(be.qvel[[1, 2]], qvel0[[1, 2]])
     r.reset(torch.tensor([0]))
     assert (p.last_push[0] == 0).all() and p.time_left[0] > 0
+
+
+def test_a_sideways_range_of_its_own_draws_the_y_kicks_alone(model):
+    """lin_vel_y set: world y's Δv comes from it, x still from lin_vel_xy; MuJoCo's base
+    velocity moves by exactly that."""
+    cfg = PushConfig(lin_vel_xy=(-0.1, 0.1), lin_vel_y=(0.7, 0.9), ang_vel=(0.0, 0.0))
+    be, r = _randomized(model, _only(push=cfg))
+    qvel0 = be.qvel.clone()
+    r.pushes.time_left[:] = 0.01
+    ids = r.step_pushes(0.02)
+    assert ids.tolist() == list(range(be.num_worlds))
+    kick = r.pushes.last_push
+    assert (kick[:, 0].abs() <= 0.1).all() and ((kick[:, 1] >= 0.7) & (kick[:, 1] <= 0.9)).all()
+    torch.testing.assert_close(be.qvel[:, :3] - qvel0[:, :3], kick[:, :3].double())
 
 
 def test_push_intervals_average_the_configured_mean(model):

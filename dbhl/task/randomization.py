@@ -54,11 +54,16 @@ class PushConfig:
     interval_mean_s: float = 6.0  # ΔT ~ Exp with this mean
     lin_vel_xy: Range = (-0.6, 0.6)  # m/s added to the base's world x and y velocity
     ang_vel: Range = (-0.8, 0.8)  # rad/s added to the base's angular velocity, world x, y, z
+    # m/s for world y alone when set (lin_vel_xy then draws x only): the sideways kicks are the
+    # ones a narrow path does not forgive, so they can be trained apart from the forward ones
+    lin_vel_y: Range | None = None
 
     def __post_init__(self) -> None:
         check_range("push.interval_mean_s", self.interval_mean_s, 0.0, 1e6, low_open=True)
         check_pair("push.lin_vel_xy", self.lin_vel_xy)
         check_pair("push.ang_vel", self.ang_vel)
+        if self.lin_vel_y is not None:
+            check_pair("push.lin_vel_y", self.lin_vel_y)
 
 
 @dataclass(frozen=True)
@@ -349,6 +354,8 @@ class PushScheduler:
         scale = self.strength * self.world_scale[ids].unsqueeze(1)
         dv[:, :2] = scale * uniform(self.cfg.lin_vel_xy, (n, 2), **kw)
         dw = scale * uniform(self.cfg.ang_vel, (n, 3), **kw)
+        if self.cfg.lin_vel_y is not None:  # drawn after the rest: a run without it is unchanged
+            dv[:, 1:2] = scale * uniform(self.cfg.lin_vel_y, (n, 1), **kw)
         qpos, qvel, v = self.backend.qpos, self.backend.qvel, self._vadr
         rows = ids.to(qvel.device)
         quat = qpos[rows, self._qadr + 3 : self._qadr + 7].to(self.device, self.dtype)
