@@ -45,21 +45,21 @@ def push_falls(push: Push, fall_time: np.ndarray, max_velocity: float, *,
     next_t = np.vstack([t[1:], np.full((1, t.shape[1]), np.inf)])
     applied = np.isfinite(t) & (t < fall_time[None])
     followed = applied & (fall_time[None] < np.minimum(next_t, t + window_s))
-    lateral, forward = np.abs(dv[..., 1][applied]), dv[..., 0][applied]
+    vy, forward = dv[..., 1][applied], dv[..., 0][applied]
+    lateral = np.abs(vy)
     fell = followed[applied]
     delay = np.broadcast_to(fall_time[None], t.shape)[followed] - t[followed]
     out = {}
     if push.offset is not None:
         y = np.take_along_axis(np.asarray(push.offset, dtype=np.float64), order, 0)[applied]
-        out = {"by_offset": _by_offset(np.abs(y), lateral >= max_velocity / 2, fell),
-               "strong_toward_offset": _count(fell, (lateral >= max_velocity / 2) &
-                                              (dv[..., 1][applied] * y > 0))}
+        strong = lateral >= max_velocity / 2
+        out = {"by_offset": _by_offset(np.abs(y), strong, fell),
+               "strong_toward_offset": _count(fell, strong & (vy * y > 0))}
 
     def binned(values: np.ndarray, low: float) -> list[dict]:
         edges = np.round(np.linspace(low, max_velocity, num_bins + 1), 6)
         idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, num_bins - 1)
-        return [{"from": float(edges[i]), "to": float(edges[i + 1]),
-                 "pushes": int((idx == i).sum()), "falls_after": int(fell[idx == i].sum())}
+        return [{"from": float(edges[i]), "to": float(edges[i + 1]), **_count(fell, idx == i)}
                 for i in range(num_bins)]
 
     return {"window_s": float(window_s), "pushes": int(applied.sum()),
@@ -70,6 +70,7 @@ def push_falls(push: Push, fall_time: np.ndarray, max_velocity: float, *,
 
 
 def _count(fell: np.ndarray, sel: np.ndarray) -> dict:
+    """The kicks `sel` picks and the falls after them."""
     return {"pushes": int(sel.sum()), "falls_after": int(fell[sel].sum())}
 
 

@@ -173,7 +173,6 @@ class SimToSim:
         tilt0, height0 = self._upright_state()
         forward, tilts, heights, fallen = [x0.copy()], [tilt0], [height0], [fell.copy()]
         rears = [rear0.copy()]
-        pushed = np.zeros(push.times.shape, dtype=bool) if push is not None else None
         # a kick lands at the start of the first control step at or after its time; one the
         # episode never reaches stays inf
         landed = np.full(push.times.shape, np.inf) if push is not None else None
@@ -192,11 +191,10 @@ class SimToSim:
             held, due_now = pending[0], pending[1]
             pending.pop(0)
             if push is not None:
-                due = (push.times <= t + 1e-9) & ~pushed
+                due = (push.times <= t + 1e-9) & ~np.isfinite(landed)
                 if due.any():
                     kick = (push.delta_v * due[..., None]).sum(0)
                     self.sim.qvel[:, :2] += torch.as_tensor(kick)
-                    pushed |= due
                     landed[due] = t
                     offset[due] = np.broadcast_to(self._sensor("pelvis_pos")[:, 1], due.shape)[due]
             bad = np.zeros(n, dtype=bool)
