@@ -16,6 +16,7 @@ import dbhl
 from dbhl.cli.main import main
 from dbhl.errors import DbhlError
 from dbhl.eval.evaluate import evaluate, setting_terrain, write_outputs
+from dbhl.eval.kicks import kick_sweep, lip_ceiling
 from dbhl.eval.metrics import rear_foot_displacement, summarize
 from dbhl.eval.push_falls import push_falls
 from dbhl.eval.rollout import Push, SimToSim, random_pushes, single_push
@@ -381,6 +382,9 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     (["eval", "{policy}", "--start-noise", "0.6"], "start_noise=0.6 is out of range"),
     (["eval", "{policy}", "--out", "{file}/sub"], "/file' is not a directory"),
     (["eval", "{policy}", "--push-test", "--latency-ms", "20"], "not to --push-test"),
+    (["eval", "{policy}", "--kick-sweep", "0"], "allowed: kicks in (0, 3] m/s"),
+    (["eval", "{policy}", "--kick-sweep", "--track", "realworld"], "--track and --terrains"),
+    (["eval", "{policy}", "--kick-sweep", "--widths", "3"], "width=3.0 is out of range"),
 ])
 def test_bad_eval_input_is_one_line(argv, message, zero_policy, capsys, tmp_path,
                                     monkeypatch):
@@ -429,3 +433,57 @@ def test_a_policy_json_that_does_not_match_its_onnx_is_refused(zero_policy, tmp_
     (tmp_path / "policy.json").write_text(json.dumps(contract))
     assert main(["eval", str(tmp_path)]) == 2
     assert "takes 279 observations but policy.json says 47" in capsys.readouterr().err
+
+
+def test_the_kick_sweep_reads_the_kick_off_the_centre_of_mass(zero_policy):
+    """Momentum: the kick adds Δv to every body, so the CoM's lateral velocity jumps by Δv, less
+    what the soles' friction takes back within the control step it is read over; the CoM
+    height and the stance are MuJoCo's at the home pose."""
+    r = kick_sweep(zero_policy, (0.2, 0.6), phases=2, settle_s=0.1, window_s=0.3, speed=0.0)
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    runner = SimToSim(policy, setting_terrain("planar", 1.0, EvalConfig()), 1,
+                      timestep=sim.timestep, substeps=sim.substeps)
+    m, d = runner.model, mujoco.MjData(runner.model)
+    d.qpos[:] = runner.qpos0
+    mujoco.mj_forward(m, d)
+    com_z = d.subtree_com[m.body("pelvis").id, 2]
+    half_stance = abs(d.site(SOLE_SITES["left"]).xpos[1] - d.subtree_com[m.body("pelvis").id, 1])
+    for row in r["rows"]:
+        assert row["fell_before"] == 0
+        assert row["com_height"] == pytest.approx(com_z, abs=0.02)  # it sags a little
+        v = row["capture_offset"] * np.sqrt(9.81 / row["com_height"])
+        assert 0.85 * row["delta_vy"] < v <= row["delta_vy"]
+    small, large = r["rows"]
+    assert small["falls"] == 0 and 0.0 < small["com_travel"] < 0.1
+    # the held pose does not step: its outermost sole stays where it stood
+    assert small["foot_reach"] == pytest.approx(half_stance, abs=0.02)
+    assert large["falls"] == 2 or large["com_travel"] > 2 * small["com_travel"]
+    assert r["lip_limit"] is None and r["width"] is None
+
+
+def test_dbhl_eval_kick_sweep_writes_each_sweep(zero_policy, tmp_path, capsys):
+    out = tmp_path / "kicks"
+    assert main(["eval", str(zero_policy), "--kick-sweep", "0.3", "--episodes", "2",
+                 "--widths", "0.35", "--out", str(out)]) == 0
+    data = json.loads((out / "kicks.json").read_text())
+    assert [s["width"] for s in data["sweeps"]] == [None, 0.35]
+    for sweep in data["sweeps"]:
+        (row,) = sweep["rows"]
+        assert row["episodes"] == 2 and row["delta_vy"] == 0.3
+        # the held pose topples before the kick at 3 s: nothing to measure, and the table says so
+        assert row["fell_before"] == 2 and row["falls"] == 0 and row["com_travel"] is None
+    text = capsys.readouterr().out
+    assert "one sideways kick on open ground" in text and "the flat 0.35 m path" in text
+    assert text.count("| 0.30 | 0/0 (2 before it) | — |") == 2
+
+
+def test_the_lip_ceiling_counts_the_kicks_before_the_success_distance():
+    assert lip_ceiling(0.6) == 1.0  # no kick leaves the push range
+    # with a limit of 0 only the episodes without a kick in the 4 m / 0.3 m/s = 13.3 s count:
+    # kicks come as a Poisson process of mean interval 6 s, so e^(-13.3 / 6) = 0.11 of them
+    none = lip_ceiling(0.0)
+    assert 0.04 < none < 0.20
+    assert none < lip_ceiling(0.3) < lip_ceiling(0.5) < 1.0
+    # twice the speed, half the time to 4 m: e^(-6.7 / 6) = 0.33
+    assert 0.22 < lip_ceiling(0.0, EvalConfig(speed=0.6)) < 0.45

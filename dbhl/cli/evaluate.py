@@ -58,6 +58,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--compare", nargs="*", default=[], metavar="POLICY",
                    help="--push-test: more policies on the same plot")
     e.add_argument("--no-snapshots", action="store_true", help="--push-test without renders")
+    e.add_argument("--kick-sweep", nargs="*", type=float, default=None, metavar="V",
+                   help="one sideways kick of each size V (default 0.1 to 0.6 m/s) after 3 s of "
+                   "walking, --episodes phases each (default 8): how far the centre of mass "
+                   "travels against the inverted pendulum's capture offset, on open ground and "
+                   "on each of --widths if given; writes kicks.json")
     e.add_argument("--speed-map", nargs="*", type=float, default=None, metavar="V",
                    help="velocity tracking instead: the forward speed walked on open ground at "
                    "each heading command V (default 0 0.2 0.3 0.4 0.5 0.7 1.0 m/s; training sim "
@@ -78,6 +83,8 @@ def evaluate(args: argparse.Namespace) -> int:
         raise DbhlError(f"--episodes {args.episodes}; allowed: >= 1")
     if args.speed_map is not None:
         return _speed_map(args, out)
+    if args.kick_sweep is not None:
+        return _kick_sweep(args, out)
     args.episodes = args.episodes or 100
     args.sim = args.sim or "eval"
     if args.push_test:
@@ -135,6 +142,32 @@ def _speed_map(args: argparse.Namespace, out: Path) -> int:
     paths = write_speed_map(result, out)
     print(format_speed_map(result))
     print(f"wrote {', '.join(str(p) for p in paths)}")
+    return 0
+
+
+def _kick_sweep(args: argparse.Namespace, out: Path) -> int:
+    from dbhl.eval.kicks import DEFAULT_KICKS, format_kick_sweep, kick_sweep
+    from dbhl.eval.settings import EvalConfig
+    from dbhl.files import write_json
+
+    kicks = tuple(args.kick_sweep) or DEFAULT_KICKS
+    bad = [v for v in kicks if not 0.0 < v <= 3.0]
+    if bad:
+        raise DbhlError(f"--kick-sweep {bad[0]}; allowed: kicks in (0, 3] m/s")
+    if args.track is not None or args.terrains:
+        raise DbhlError("--kick-sweep runs on open ground and the flat paths of --widths; "
+                        "--track and --terrains do not apply")
+    if args.widths:
+        EvalConfig(widths=tuple(args.widths))  # their range checked as for the evaluation
+    check_writable_dir(out)
+    sweeps = []
+    for width in (None, *(args.widths or ())):
+        sweeps.append(kick_sweep(args.policy, kicks, width=width, phases=args.episodes or 8,
+                                 speed=args.speed if args.speed is not None else 0.3,
+                                 sim_name=args.sim or "eval"))
+        print(format_kick_sweep(sweeps[-1]) + "\n")
+    write_json(out / "kicks.json", {"policy": str(args.policy), "sweeps": sweeps})
+    print(f"wrote {out / 'kicks.json'}")
     return 0
 
 
