@@ -157,6 +157,8 @@ def test_resuming_the_shipped_folder_says_which_keys_it_filled(tmp_path, capsys)
     assert "env.training_curriculum (today's defaults but enabled=False)" in out
     assert "env.randomization.push.lin_vel_y=None" in out
     assert run.task_cfg.randomization.push.lin_vel_y is None
+    assert "env.rewards.feet_inline_gap=None" in out
+    assert run.task_cfg.rewards.feet_inline_gap is None
     assert "njmax" not in out and "nconmax" not in out and "differs" not in out
     assert run.task_cfg.rewards.weights["alive"] == 4.0  # the run's own reward, not today's
     assert "termination" not in run.task_cfg.rewards.weights

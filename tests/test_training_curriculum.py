@@ -14,7 +14,7 @@ from dbhl.task.config import CurriculumConfig, RewardConfig
 from dbhl.task.curriculum import TrainingCurriculum, TrainingCurriculumConfig
 from dbhl.task.env import DbhlEnv
 from dbhl.task.registry import make_task_config
-from dbhl.task.rewards import feet_air_time
+from dbhl.task.rewards import feet_air_time, feet_separation
 
 
 def _env(n=8, training=True, **kw) -> DbhlEnv:
@@ -244,6 +244,32 @@ def test_single_stance_air_time_by_hand():
     assert float(feet_air_time(legacy)[0]) == pytest.approx(0.1 - 0.4)
     with pytest.raises(DbhlError, match="air_time_mode"):
         RewardConfig(air_time_mode="phase")
+
+
+@pytest.mark.parametrize("yaw", [0.0, 1.3])
+def test_feet_separation_by_hand_and_feet_in_line(yaw):
+    from types import SimpleNamespace
+
+    # left minus right sole, (fore-aft, lateral) in the robot's yaw frame, and the penalty
+    # without and with feet_inline_gap = 0.26 m (the sole's length)
+    cases = [((0.00, 0.05), 0.05, 0.05),  # side by side, closer than the 0.10 m floor
+             ((0.30, 0.00), 0.10, 0.00),  # in line, one sole clear ahead of the other
+             ((0.20, 0.00), 0.10, 0.10),  # in line but overlapping fore and aft
+             ((-0.30, 0.02), 0.08, 0.00),  # in line, the right foot ahead
+             ((0.30, -0.02), 0.12, 0.12),  # crossed: charged either way
+             ((0.00, 0.40), 0.05, 0.05)]  # too wide
+    c, s = torch.cos(torch.tensor(yaw)), torch.sin(torch.tensor(yaw))
+    rel = torch.tensor([case[0] for case in cases])
+    world = torch.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]], 1)
+    right = torch.tensor([1.0, -2.0, 0.0]).expand(len(cases), 3)
+    sole_pos = torch.stack([right + torch.nn.functional.pad(world, (0, 1)), right], 1)
+    state = SimpleNamespace(sole_pos=sole_pos, yaw=torch.full((len(cases),), yaw))
+    for cfg, col in ((RewardConfig(), 1), (RewardConfig(feet_inline_gap=0.26), 2)):
+        got = feet_separation(SimpleNamespace(cfg=cfg, state=state))
+        torch.testing.assert_close(got, torch.tensor([case[col] for case in cases]),
+                                   atol=1e-6, rtol=0.0)
+    with pytest.raises(DbhlError, match="feet_inline_gap"):
+        RewardConfig(feet_inline_gap=-0.1)
 
 
 def test_air_time_phases_are_tracked_by_the_env():

@@ -54,6 +54,7 @@ BEFORE_KEY: dict[str, Any] = {
     "env.commands.stand_share": 0.0,  # zero commands only as the range's own draws
     "env.curriculum.random_share": 0.0,  # levels moved by the promotion rule only
     "env.randomization.push.lin_vel_y": None,  # Δv_y drawn with Δv_x from lin_vel_xy
+    "env.rewards.feet_inline_gap": None,  # the lateral floor held wherever the feet were
 }
 # keys only the MuJoCo Warp backend reads (its per-world allocation): nothing to say when a run
 # on the CPU backend lacks them

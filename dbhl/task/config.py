@@ -164,6 +164,10 @@ class RewardConfig:
     base_height_target: float = 1.0  # m above the terrain under the pelvis
     feet_min_separation: float = 0.10  # m lateral, in the base frame (soles are 0.086 wide)
     feet_max_separation: float = 0.35
+    # None: the lateral floor holds wherever the feet are. A length (m, e.g. the 0.26 m sole):
+    # the floor holds only while the soles are less than it apart fore and aft, so feet in line
+    # (one ahead of the other, not crossed) go free: the stance a catch on a narrow path ends in
+    feet_inline_gap: float | None = None
     edge_margin: float = 0.06  # m from a sole centre to the walkway edge before a penalty
     soft_joint_limit: float = 0.9  # fraction of the joint range
     low_speed_fraction: float = 0.5  # |v_x| below this fraction of the command is "low"
@@ -174,6 +178,8 @@ class RewardConfig:
         for name in ("tracking_sigma", "zmp_scale", "angular_momentum_scale"):
             check_range(f"rewards.{name}", getattr(self, name), 0.0, 1e6, low_open=True)
         check_choice("rewards.air_time_mode", self.air_time_mode, AIR_TIME_MODES)
+        if self.feet_inline_gap is not None:
+            check_range("rewards.feet_inline_gap", self.feet_inline_gap, 0.0, 2.0)
 
 
 @dataclass(frozen=True)

@@ -108,11 +108,16 @@ def feet_contact(ctx: RewardContext) -> torch.Tensor:
 
 
 def feet_separation(ctx: RewardContext) -> torch.Tensor:
-    """Lateral sole distance (yaw frame) outside [min, max]: crossing feet or a too-wide stance."""
+    """Lateral sole distance (yaw frame) outside [min, max]: crossing feet or a too-wide stance;
+    with feet_inline_gap, feet in line (that far apart fore and aft, not crossed) go free."""
     rel = ctx.state.sole_pos[:, 0, :2] - ctx.state.sole_pos[:, 1, :2]
     yaw = ctx.state.yaw
     lateral = -torch.sin(yaw) * rel[:, 0] + torch.cos(yaw) * rel[:, 1]  # left minus right
     low = torch.clamp(ctx.cfg.feet_min_separation - lateral, min=0.0)
+    if ctx.cfg.feet_inline_gap is not None:
+        forward = torch.cos(yaw) * rel[:, 0] + torch.sin(yaw) * rel[:, 1]
+        in_line = (forward.abs() >= ctx.cfg.feet_inline_gap) & (lateral >= 0.0)
+        low = torch.where(in_line, 0.0, low)
     high = torch.clamp(lateral - ctx.cfg.feet_max_separation, min=0.0)
     return low + high
 
