@@ -385,6 +385,7 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     (["eval", "{policy}", "--kick-sweep", "0"], "allowed: kicks in (0, 3] m/s"),
     (["eval", "{policy}", "--kick-sweep", "--track", "realworld"], "--track and --terrains"),
     (["eval", "{policy}", "--kick-sweep", "--widths", "3"], "width=3.0 is out of range"),
+    (["eval", "{policy}", "--kick-sweep", "--latency-ms", "10"], "do not apply to --kick-sweep"),
 ])
 def test_bad_eval_input_is_one_line(argv, message, zero_policy, capsys, tmp_path,
                                     monkeypatch):

@@ -157,6 +157,9 @@ def _kick_sweep(args: argparse.Namespace, out: Path) -> int:
     if args.track is not None or args.terrains:
         raise DbhlError("--kick-sweep runs on open ground and the flat paths of --widths; "
                         "--track and --terrains do not apply")
+    if args.latency_ms or args.start_noise or args.push_test or args.duration is not None:
+        raise DbhlError("--latency-ms, --start-noise, --push-test and --duration do not apply "
+                        "to --kick-sweep (3 s of walking, the kick, 2 s after it)")
     if args.widths:
         EvalConfig(widths=tuple(args.widths))  # their range checked as for the evaluation
     check_writable_dir(out)
