@@ -31,6 +31,7 @@ from dbhl.errors import DbhlError
 from dbhl.eval.evaluate import setting_terrain
 from dbhl.eval.rollout import Push, SimToSim, random_pushes
 from dbhl.eval.settings import SUCCESS_DISTANCE, EvalConfig, PushConfig, sim_settings
+from dbhl.robot.build import ROOT
 from dbhl.runtime.policy import OnnxPolicy
 
 DEFAULT_KICKS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)  # m/s, the paper's pushes go up to 0.6
@@ -152,14 +153,13 @@ def format_kick_sweep(result: dict[str, Any]) -> str:
 
 
 class _Trace:
-    """After every control step: the time, the robot's CoM (MuJoCo's subtree_com of the body
-    that carries the free joint) and, of the soles in contact, the largest and the smallest y
-    (NaN where none touches)."""
+    """After every control step: the time, the robot's CoM (MuJoCo's subtree_com of its root
+    body) and, of the soles in contact, the largest and the smallest y (NaN where none
+    touches)."""
 
     def __init__(self, runner: SimToSim) -> None:
-        m = runner.model
         self.runner = runner
-        self.root = int(m.jnt_bodyid[np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0]])
+        self.root = runner.model.body(ROOT).id
         self.t: list[float] = []
         self.com: list[np.ndarray] = []
         self.reach: list[np.ndarray] = []
@@ -168,12 +168,11 @@ class _Trace:
         r = self.runner
         y = r._feet("sole_pos")[..., 1]
         touching = (r._feet("foot_contact") > 0).any(-1)
-        top = np.where(touching, y, -np.inf).max(1)
-        bottom = np.where(touching, y, np.inf).min(1)
+        sides = np.stack([np.where(touching, y, -np.inf).max(1),
+                          np.where(touching, y, np.inf).min(1)], 1)
         self.t.append(t)
         self.com.append(r.sim.data_field("subtree_com").numpy()[:, self.root].copy())
-        self.reach.append(np.where(np.isfinite(np.stack([top, bottom], 1)),
-                                   np.stack([top, bottom], 1), np.nan))
+        self.reach.append(np.where(np.isfinite(sides), sides, np.nan))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(T,) s, (T, N, 3) m, (T, N, 2) m."""
