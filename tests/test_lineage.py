@@ -7,7 +7,14 @@ import json
 import pytest
 
 from dbhl.errors import DbhlError
-from dbhl.experiments.lineage import markdown_tables, narrow, setting_metrics, update_lineage, walks
+from dbhl.experiments.lineage import (
+    kick_summary,
+    markdown_tables,
+    narrow,
+    setting_metrics,
+    update_lineage,
+    walks,
+)
 from dbhl.learner.run import TrainingRun, TrainSettings
 from dbhl.learner.segments import read_segments
 
@@ -42,8 +49,14 @@ def test_segments_then_record_then_resume(tmp_path):
     assert json.loads((run_dir / "LINEAGE.json").read_text()) == record
     assert [r["command"] for r in last["tracking"]["rows"]] == [0.0, 0.2, 0.3, 0.4, 0.5, 0.7,
                                                                 1.0]
+    assert [k["width"] for k in last["kicks"]] == [None, 0.35]
+    assert [[r["delta_vy"] for r in k["rows"]] for k in last["kicks"]] == \
+        [[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]] * 2
+    assert {r["episodes"] for k in last["kicks"] for r in k["rows"]} == {1}  # --episodes 1
+    assert any(s.startswith("  kick sweep") for s in said)
     tables = markdown_tables(record)
     assert "| 1 | 0–2 | 32 |" in tables and "| 1 | 0.00M | 0.00 / 0.00 (MXD" in tables
+    assert tables.splitlines()[-1].endswith(f" {kick_summary(last['kicks'])} |")
 
     # again: nothing new to evaluate, nothing duplicated
     said.clear()
@@ -101,6 +114,22 @@ def test_training_log_has_one_row_per_iteration_without_wall_clock_tags(tmp_path
     for f in tmp_path.glob("events.out.tfevents.*"):
         f.unlink()
     assert read_scalars(tmp_path) == {"Train/mean_reward": {0: 0.0}}
+
+
+def _sweep(width, **row):
+    base = {"delta_vy": 0.3, "episodes": 8, "falls": 0, "fell_before": 0, "com_travel": 0.12,
+            "capture_offset": 0.1, "foot_reach": 0.18, "com_height": 0.92}
+    return {"width": width, "rows": [dict(base, delta_vy=0.2), dict(base, **row)]}
+
+
+def test_the_tables_kick_cell_is_the_03_kicks_catch_and_the_falls_on_the_path():
+    # open ground: travel 0.12 / offset 0.10 = 1.20, stance 0.18 - 0.12; the path: 3 falls
+    # among the 7 episodes kicked (one fell before its kick)
+    sweeps = [_sweep(None), _sweep(0.35, falls=3, fell_before=1)]
+    assert kick_summary(sweeps) == "1.20, 0.060 m; 3/7"
+    fell = _sweep(None, falls=8, com_travel=None, foot_reach=None)
+    assert kick_summary([fell]) == "8/8 fell on open ground"
+    assert kick_summary([]) == "—"
 
 
 def test_milestones_from_results():

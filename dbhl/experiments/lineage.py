@@ -12,6 +12,8 @@ time:
     stand        open ground at a zero command, 25 s (falls are what counts)
     (tracking)   the forward speed walked at each command 0-1 m/s (dbhl.eval.tracking), stored
                  beside the suite as the segment's `tracking`
+    (kicks)      the kick sweep on open ground and the flat 0.35 m path (dbhl.eval.kicks): how
+                 the policy catches one sideways kick of each size, the segment's `kicks`
     narrow       the paper's sim-to-sim, flat 0.35 m with the paper's pushes
     narrow_30    the paper's sim-to-sim, flat 0.30 m with the paper's pushes
     realworld    the real-world track (paper Fig. 8's course)
@@ -41,6 +43,8 @@ WALK_BAR = 0.9  # milestone "walks": success on open ground and the 1.0 m path a
 # zero command (5.8 m in 25 s) does not stand, however upright it stays
 STAND_DRIFT = 1.0  # m, mean x-displacement in the 25 s standing episodes
 NARROW_BARS = {"narrow": 0.9, "narrow_30": 0.8, "realworld": 0.8}  # milestone "narrow"
+KICK_WIDTHS = (None, 0.35)  # the kick sweep's open ground, and the pushed test's narrowest bar
+KICK_SHOWN = 0.3  # m/s, the kick whose catch the markdown table shows: where the falls begin
 
 
 def suite(episodes: int | None = None, *, full: bool = False
@@ -156,7 +160,8 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
         last["notes"] = notes
     run_suite = evaluate and _lacking(last, full)
     run_tracking = evaluate and "tracking" not in last
-    if run_suite or run_tracking:
+    run_kicks = evaluate and "kicks" not in last
+    if run_suite or run_tracking or run_kicks:
         if not (policy_dir / "policy.json").is_file():
             raise DbhlError(f"{str(policy_dir)!r} holds no exported policy (policy.json)")
         contract = json.loads((policy_dir / "policy.json").read_text())
@@ -176,6 +181,13 @@ def update_lineage(run_dir: str | os.PathLike, record_path: str | os.PathLike | 
 
         last["tracking"] = speed_map(policy_dir, episodes=episodes or 4)
         log("  tracking (docs/eval.md):\n" + format_speed_map(last["tracking"]))
+    if run_kicks:
+        from dbhl.eval.kicks import format_kick_sweep, kick_sweep
+
+        last["kicks"] = [kick_sweep(policy_dir, width=w, phases=episodes or 8)
+                         for w in KICK_WIDTHS]
+        log("  kick sweep (docs/eval.md):\n"
+            + "\n\n".join(format_kick_sweep(k) for k in last["kicks"]))
     record["env_steps"] = last["end_env_steps"]
     record["iterations"] = last["end_iteration"]
     write_json(record_path, record)
@@ -193,8 +205,9 @@ def markdown_tables(record: dict[str, Any]) -> str:
              "load avg (1/5/15) | steal | code |", "|---|---|---:|---:|---:|---|---|---:|---|"]
     evals = ["| segment | env steps | walk 0.5 m/s open / path | walk 0.3 m/s open / path | "
              "walk 0.5 m/s, 10 ms + start noise | zero command 25 s | flat 0.35 m, pushes | "
-             "flat 0.30 m, pushes | real-world track | walked at 0.3 / 0.5 m/s |",
-             "|---|---:|---|---|---|---|---|---|---|---|"]
+             "flat 0.30 m, pushes | real-world track | walked at 0.3 / 0.5 m/s | "
+             f"{KICK_SHOWN:g} m/s kick: CoM travel / capture offset, stance; falls on 0.35 m |",
+             "|---|---:|---|---|---|---|---|---|---|---|---|"]
     for i, seg in enumerate(record["segments"], 1):
         host = seg.get("host", {})
         load = " / ".join(f"{x:.1f}" for x in host.get("load_avg_1_5_15", []))
@@ -214,6 +227,7 @@ def markdown_tables(record: dict[str, Any]) -> str:
         speeds = {r["command"]: r["speed"] for r in seg.get("tracking", {}).get("rows", [])}
         cells.append(" / ".join("—" if speeds.get(c) is None else f"{speeds[c]:.2f}"
                                 for c in (0.3, 0.5)) if speeds else "—")
+        cells.append(kick_summary(seg.get("kicks", [])))
         evals.append(f"| {i} | {seg['end_env_steps'] / 1e6:.2f}M | " + " | ".join(cells) + " |")
     return "\n".join(train) + "\n\n" + "\n".join(evals) + "\n"
 
@@ -222,6 +236,29 @@ def stand_summary(entry: dict[str, Any]) -> str:
     """Standing at a zero command: falls, and the x-displacement as what it is there, drift."""
     return "; ".join(f"{m.get('falls', 0)}/{m.get('episodes', '?')} falls, drift {m['mxd']:.2f} m"
                      for m in entry["settings"].values())
+
+
+def kick_summary(sweeps: list[dict[str, Any]]) -> str:
+    """The catch of a KICK_SHOWN kick: on open ground the CoM's travel over the LIP's capture
+    offset and the stance (the outermost sole's reach past the travel); on the 0.35 m path the
+    falls among the episodes kicked."""
+    def row(width: float | None) -> dict[str, Any] | None:
+        for sweep in sweeps:
+            if sweep["width"] == width:
+                return next((r for r in sweep["rows"] if abs(r["delta_vy"] - KICK_SHOWN) < 1e-9),
+                            None)
+        return None
+
+    parts = []
+    if (r := row(None)) is not None:
+        if r["com_travel"] is None or not r["capture_offset"]:
+            parts.append(f"{r['falls']}/{r['episodes'] - r['fell_before']} fell on open ground")
+        else:
+            parts.append(f"{r['com_travel'] / r['capture_offset']:.2f}, "
+                         f"{r['foot_reach'] - r['com_travel']:.3f} m")
+    if (r := row(KICK_WIDTHS[-1])) is not None:
+        parts.append(f"{r['falls']}/{r['episodes'] - r['fell_before']}")
+    return "; ".join(parts) or "—"
 
 
 def _cell(entry: dict[str, Any] | None, falls: bool = False) -> str:
