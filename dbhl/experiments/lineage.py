@@ -206,7 +206,8 @@ def markdown_tables(record: dict[str, Any]) -> str:
     evals = ["| segment | env steps | walk 0.5 m/s open / path | walk 0.3 m/s open / path | "
              "walk 0.5 m/s, 10 ms + start noise | zero command 25 s | flat 0.35 m, pushes | "
              "flat 0.30 m, pushes | real-world track | walked at 0.3 / 0.5 m/s | "
-             f"{KICK_SHOWN:g} m/s kick: CoM travel / capture offset, stance; falls on 0.35 m |",
+             f"{KICK_SHOWN:g} m/s kick: CoM travel / capture offset, stance; falls on "
+             f"{KICK_WIDTHS[-1]:g} m |",
              "|---|---:|---|---|---|---|---|---|---|---|---|"]
     for i, seg in enumerate(record["segments"], 1):
         host = seg.get("host", {})
