@@ -126,6 +126,17 @@ def mujoco_gravity(model: mujoco.MjModel) -> float:
     return float(-model.opt.gravity[2])
 
 
+def catch_ratio(row: dict[str, Any]) -> float | None:
+    """A sweep row's CoM travel over its capture offset (None where every episode fell)."""
+    travel, offset = row["com_travel"], row["capture_offset"]
+    return travel / offset if travel is not None and offset else None
+
+
+def falls_of_kicked(row: dict[str, Any]) -> str:
+    """A sweep row's falls among the episodes its kick landed on, "falls/kicked"."""
+    return f"{row['falls']}/{row['episodes'] - row['fell_before']}"
+
+
 def format_kick_sweep(result: dict[str, Any]) -> str:
     where = ("open ground" if result["width"] is None
              else f"the flat {result['width']:.2f} m path")
@@ -137,13 +148,11 @@ def format_kick_sweep(result: dict[str, Any]) -> str:
              "| foot reach (m) | CoM height (m) |",
              "|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        travel, offset = r["com_travel"], r["capture_offset"]
-        ratio = travel / offset if travel is not None and offset else None
-        falls = f"{r['falls']}/{r['episodes'] - r['fell_before']}" + (
+        falls = falls_of_kicked(r) + (
             f" ({r['fell_before']} before it)" if r["fell_before"] else "")
-        lines.append(f"| {r['delta_vy']:.2f} | {falls} | {_f(travel)} | "
-                     f"{_f(offset)} | {_f(ratio, 2)} | {_f(r['foot_reach'])} | "
-                     f"{_f(r['com_height'])} |")
+        lines.append(f"| {r['delta_vy']:.2f} | {falls} | {_f(r['com_travel'])} | "
+                     f"{_f(r['capture_offset'])} | {_f(catch_ratio(r), 2)} | "
+                     f"{_f(r['foot_reach'])} | {_f(r['com_height'])} |")
     if result["lip_limit"] is not None:
         lines.append(f"LIP limit from the centreline (stepping alone): Δv_y ≤ "
                      f"{result['lip_limit']:.2f} m/s; the test's pushes (seed 0) within it "

@@ -250,15 +250,15 @@ def kick_summary(sweeps: list[dict[str, Any]]) -> str:
                             None)
         return None
 
+    from dbhl.eval.kicks import catch_ratio, falls_of_kicked
+
     parts = []
     if (r := row(None)) is not None:
-        if r["com_travel"] is None or not r["capture_offset"]:
-            parts.append(f"{r['falls']}/{r['episodes'] - r['fell_before']} fell on open ground")
-        else:
-            parts.append(f"{r['com_travel'] / r['capture_offset']:.2f}, "
-                         f"{r['foot_reach'] - r['com_travel']:.3f} m")
+        ratio = catch_ratio(r)
+        parts.append(f"{falls_of_kicked(r)} fell on open ground" if ratio is None else
+                     f"{ratio:.2f}, {r['foot_reach'] - r['com_travel']:.3f} m")
     if (r := row(KICK_WIDTHS[-1])) is not None:
-        parts.append(f"{r['falls']}/{r['episodes'] - r['fell_before']}")
+        parts.append(falls_of_kicked(r))
     return "; ".join(parts) or "—"
 
 
