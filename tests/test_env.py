@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -56,6 +58,14 @@ def test_reward_terms_carry_signal_in_a_random_rollout(env):
         seen += (extras["reward_terms"] != 0).float().sum(0)
     quiet = {n for n, s in zip(env.reward_names, seen, strict=True) if s == 0}
     assert quiet <= {"collision", "feet_edge_distance"}, quiet
+
+
+def test_sim_leg_collision_reaches_the_training_model():
+    cfg = make_task_config("dbhl", num_envs=1, track="flat_0.35")
+    for on in (False, True):
+        m = DbhlEnv(replace(cfg, sim=replace(cfg.sim, leg_collision=on))).model
+        left, right = m.geom("left_foot").id, m.geom("right_foot").id
+        assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
 
 
 def test_collision_term_counts_body_contacts():

@@ -97,6 +97,16 @@ def test_a_robot_that_stands_still_has_zero_displacement_and_no_success(zero_pol
     np.testing.assert_array_equal(later.x_displacement, out.x_displacement)
 
 
+@pytest.mark.parametrize("on", [False, True])
+def test_leg_collision_reaches_the_eval_model(zero_policy, on):
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    m = SimToSim(policy, setting_terrain("flat", 0.35, EvalConfig()), 1, timestep=sim.timestep,
+                 substeps=sim.substeps, leg_collision=on).model
+    left, right = m.geom("left_foot").id, m.geom("right_foot").id
+    assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
+
+
 def test_a_push_moves_the_robot_sideways(zero_policy):
     policy = OnnxPolicy(zero_policy)
     sim = sim_settings("eval", policy.contract)
@@ -338,12 +348,14 @@ def test_start_noise_perturbs_the_spawn_joint_angles_within_r(zero_policy):
 
 def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     cfg = EvalConfig(terrains=("flat", "stairs"), widths=(0.25, 0.35), episodes=3,
-                     duration_s=1.0, sim="train", latency_ms=8.0, start_noise=0.1)
+                     duration_s=1.0, sim="train", latency_ms=8.0, start_noise=0.1,
+                     leg_collision=True)
     report = evaluate(zero_policy, cfg, progress=False)
     res = report["results"]
     # --sim train steps at the policy's dt 0.005: 8 ms is 1.6 steps, applied as 2 (10 ms)
     assert report["conditions"] == {"latency_ms": 10.0, "latency_steps": 2,
-                                    "latency_ms_requested": 8.0, "start_noise": 0.1}
+                                    "latency_ms_requested": 8.0, "start_noise": 0.1,
+                                    "leg_collision": True}
     assert set(res) == {"flat", "stairs"} and set(res["flat"]) == {"0.25", "0.35"}
     for by_width in res.values():
         for m in by_width.values():
@@ -353,7 +365,7 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     assert json.loads(paths["json"].read_text())["results"] == json.loads(json.dumps(res))
     table = paths["table"].read_text()
     assert "| policy | success |" in table and "stairs 0.35" in table
-    assert "latency 10 ms, start noise ±0.1 rad" in table
+    assert "latency 10 ms, start noise ±0.1 rad, legs colliding" in table
     falls = [f"{res[t][w]['falls']}/3" for t in ("flat", "stairs") for w in ("0.25", "0.35")]
     assert "| policy | falls | " + " | ".join(falls) + " |" in table
     # the pushed setting says which pushes its falls followed; stairs are not pushed
@@ -382,6 +394,8 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     (["eval", "{policy}", "--start-noise", "0.6"], "start_noise=0.6 is out of range"),
     (["eval", "{policy}", "--out", "{file}/sub"], "/file' is not a directory"),
     (["eval", "{policy}", "--push-test", "--latency-ms", "20"], "not to --push-test"),
+    (["eval", "{policy}", "--push-test", "--leg-collision"], "not to --push-test"),
+    (["eval", "{policy}", "--speed-map", "--leg-collision"], "not to --speed-map"),
     (["eval", "{policy}", "--kick-sweep", "0"], "allowed: kicks in (0, 3] m/s"),
     (["eval", "{policy}", "--kick-sweep", "--track", "realworld"], "--track and --terrains"),
     (["eval", "{policy}", "--kick-sweep", "--widths", "3"], "width=3.0 is out of range"),

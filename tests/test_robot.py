@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dbhl.robot.build import FEET, SENSORS, SOLE_SITES, build_robot_spec, default_joint_angles
+from dbhl.robot.config import RobotModelConfig
 from dbhl.robot.figures import load_figures
 from dbhl.robot.mirror import controlled_mirror_map, mirror_map
 from dbhl.scene import HOME_KEY, build_scene
@@ -270,3 +271,67 @@ def test_mirror_reflects_the_body_across_the_xz_plane(model):
             name = model.body(b).name
             twin = name.replace("left_", "@").replace("right_", "left_").replace("@", "right_")
             np.testing.assert_allclose(data.xpos[b], pos[twin] * [1, -1, 1], atol=1e-6)
+
+
+def _can_collide(m: mujoco.MjModel, a: int, b: int) -> bool:
+    return bool((m.geom_contype[a] & m.geom_conaffinity[b]) or
+                (m.geom_contype[b] & m.geom_conaffinity[a]))
+
+
+def _leg(m: mujoco.MjModel, g: int) -> str | None:
+    body = m.body(m.geom_bodyid[g]).name
+    for side in ("left", "right"):
+        if body.startswith(f"{side}_") and any(k in body for k in ("hip", "knee", "ankle")):
+            return side
+    return None
+
+
+def test_leg_collision_pairs_only_the_two_legs():
+    """With leg collision on, a pair of geoms can touch iff it is robot–terrain or one geom of
+    each leg; pairs within a leg and leg–upper-body pairs stay free, as without it."""
+    m = build_scene(robot_cfg=RobotModelConfig(leg_collision=True))
+    solid = [g for g in range(m.ngeom) if m.geom_contype[g] | m.geom_conaffinity[g]]
+    world = {g for g in solid if m.geom_bodyid[g] == 0}
+    legs = {g: _leg(m, g) for g in solid}
+    assert {m.geom("left_foot").id, m.geom("right_foot").id} <= {g for g, s in legs.items() if s}
+    assert {s for s in legs.values() if s} == {"left", "right"}
+    for i, a in enumerate(solid):
+        for b in solid[i + 1:]:
+            if a in world and b in world:
+                continue  # static terrain pairs are never tested
+            expected = (a in world) != (b in world) or (
+                legs[a] is not None and legs[b] is not None and legs[a] != legs[b])
+            assert _can_collide(m, a, b) == expected, (m.geom(a).name, m.geom(b).name)
+
+
+@pytest.mark.parametrize("on", [False, True])
+def test_crossed_legs_stop_each_other_only_with_leg_collision(on):
+    """The hips driven to cross the legs (roll ±0.4 rad, no gravity): without leg collision the
+    knees pass through each other to the target; with it MuJoCo's contacts stop them short, and a
+    foot pressing on the other foot is not read as foot-ground contact."""
+    m = build_robot_spec(cfg=RobotModelConfig(leg_collision=on)).compile()
+    m.opt.gravity[:] = 0.0
+    d = mujoco.MjData(m)
+    d.qpos[2] = 1.0
+    names = [m.actuator(i).name for i in range(m.nu)]
+    target = default_joint_angles().copy()
+    target[names.index("left_hip_roll")], target[names.index("right_hip_roll")] = -0.4, 0.4
+    d.ctrl[:] = target
+    knees = (m.geom("left_knee_link_collision0").id, m.geom("right_knee_link_collision0").id)
+    feet_touched = False
+    for _ in range(400):
+        mujoco.mj_step(m, d)
+        pairs = {frozenset((m.geom(c.geom1).name, m.geom(c.geom2).name))
+                 for c in d.contact[:d.ncon]}
+        if frozenset(("left_foot", "right_foot")) in pairs:
+            feet_touched = True
+            assert d.sensor("left_foot_contact").data[0] == 0  # not on the ground
+            assert d.sensor("right_foot_contact").data[0] == 0
+        if not on:
+            assert d.ncon == 0  # no floor, and nothing else collides
+    overlap = mujoco.mj_geomDistance(m, d, *knees, 0.5, None)
+    roll = d.qpos[m.jnt_qposadr[m.joint("left_hip_roll_joint").id]]
+    if on:
+        assert feet_touched and overlap > -0.03 and roll > -0.25
+    else:
+        assert overlap < -0.08 and roll == pytest.approx(-0.4, abs=0.03)

@@ -50,6 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--start-noise", type=float, default=0.0, metavar="R",
                    help="uniform noise of +-R rad on every joint angle at spawn (0 to 0.5; "
                    "default 0)")
+    e.add_argument("--leg-collision", action="store_true",
+                   help="the legs' collision shapes (thigh, shank, foot) collide with each other, "
+                   "so a swing foot cannot pass through the stance foot (default: they pass)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print the results as JSON")
     e.add_argument("--push-test", action="store_true",
@@ -88,9 +91,9 @@ def evaluate(args: argparse.Namespace) -> int:
     args.episodes = args.episodes or 100
     args.sim = args.sim or "eval"
     if args.push_test:
-        if args.latency_ms or args.start_noise:
-            raise DbhlError("--latency-ms and --start-noise apply to the settings' evaluation, "
-                            "not to --push-test")
+        if args.latency_ms or args.start_noise or args.leg_collision:
+            raise DbhlError("--latency-ms, --start-noise and --leg-collision apply to the "
+                            "settings' evaluation, not to --push-test")
         for other in args.compare:
             load_policy(other)
         width = args.widths[0] if args.widths else 0.30
@@ -114,7 +117,7 @@ def evaluate(args: argparse.Namespace) -> int:
                             ("widths", tuple(args.widths or ()))) if v}
     cfg = EvalConfig(episodes=args.episodes, sim=args.sim, duration_s=args.duration,
                      speed=args.speed, seed=args.seed, latency_ms=args.latency_ms,
-                     start_noise=args.start_noise,
+                     start_noise=args.start_noise, leg_collision=args.leg_collision,
                      push=PushConfig(max_velocity=args.push), **kw)
     check_writable_dir(out)  # before the evaluation, not after it
     report = run(args.policy, cfg, track=args.track, progress=not args.json)
@@ -135,6 +138,9 @@ def _speed_map(args: argparse.Namespace, out: Path) -> int:
     bad = [v for v in commands if not -2.0 <= v <= 2.0]
     if bad:
         raise DbhlError(f"--speed-map {bad[0]}; allowed: commands in [-2, 2] m/s")
+    if args.leg_collision:
+        raise DbhlError("--leg-collision applies to the settings' evaluation and --kick-sweep, "
+                        "not to --speed-map")
     check_writable_dir(out)
     result = speed_map(args.policy, commands, episodes=args.episodes or 4,
                        duration_s=args.duration or 20.0,
@@ -167,7 +173,8 @@ def _kick_sweep(args: argparse.Namespace, out: Path) -> int:
     for width in (None, *(args.widths or ())):
         sweeps.append(kick_sweep(args.policy, kicks, width=width, phases=args.episodes or 8,
                                  speed=args.speed if args.speed is not None else 0.3,
-                                 sim_name=args.sim or "eval"))
+                                 sim_name=args.sim or "eval",
+                                 leg_collision=args.leg_collision))
         print(format_kick_sweep(sweeps[-1]) + "\n")
     write_json(out / "kicks.json", {"policy": str(args.policy), "sweeps": sweeps})
     print(f"wrote {out / 'kicks.json'}")

@@ -46,7 +46,7 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
     lag = latency_steps(cfg.latency_ms, sim.timestep)
     conditions = {"latency_ms": round(lag * sim.timestep * 1000.0, 6), "latency_steps": lag,
                   "latency_ms_requested": float(cfg.latency_ms),
-                  "start_noise": float(cfg.start_noise)}
+                  "start_noise": float(cfg.start_noise), "leg_collision": cfg.leg_collision}
     results: dict[str, dict[str, dict]] = {}
     began = time.perf_counter()
     timings = []
@@ -55,7 +55,7 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
             setting_terrain(terrain_name, width, cfg)
         runner = SimToSim(policy, terrain, cfg.episodes, timestep=sim.timestep,
                           substeps=sim.substeps, nthread=cfg.nthread,
-                          latency_ms=cfg.latency_ms)
+                          latency_ms=cfg.latency_ms, leg_collision=cfg.leg_collision)
         push = None
         if terrain_name == "flat":  # the paper's flat setting is the push test
             push = random_pushes(cfg.episodes, sim.duration_s, cfg.push.max_velocity,
@@ -90,7 +90,9 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
     header = (f"Sim-to-sim ({sim['name']}: dt {sim['timestep']} x {sim['substeps']}, "
               f"{sim['duration_s']:g} s at {sim['speed']:g} m/s; latency "
               f"{cond.get('latency_ms', 0.0):g} ms, start noise "
-              f"±{cond.get('start_noise', 0.0):g} rad), {_episodes(report)} episodes per "
+              f"±{cond.get('start_noise', 0.0):g} rad"
+              f"{', legs colliding' if cond.get('leg_collision') else ''}), "
+              f"{_episodes(report)} episodes per "
               "setting; x-displacement = the rear foot's x before the fall; success = "
               "x-displacement >= 4 m; falls = episodes that fell."
               "\n\n")

@@ -51,8 +51,8 @@ class KickRow:
 
 def kick_sweep(policy_path: str | os.PathLike, kicks: tuple[float, ...] = DEFAULT_KICKS, *,
                width: float | None = None, phases: int = 8, settle_s: float = 3.0,
-               window_s: float = 2.0, speed: float = 0.3, sim_name: str = "eval"
-               ) -> dict[str, Any]:
+               window_s: float = 2.0, speed: float = 0.3, sim_name: str = "eval",
+               leg_collision: bool = False) -> dict[str, Any]:
     """One batch: len(kicks) x `phases` episodes, on open ground (width None) or the flat path
     of `width`; the kick lands at settle_s + j * 0.8 s / phases (j < phases, about one gait
     cycle), toward +y for even j and -y for odd j."""
@@ -62,7 +62,8 @@ def kick_sweep(policy_path: str | os.PathLike, kicks: tuple[float, ...] = DEFAUL
     sim = sim_settings(sim_name, policy.contract)
     kind = "planar" if width is None else "flat"
     runner = SimToSim(policy, setting_terrain(kind, width or 1.0, EvalConfig()),
-                      len(kicks) * phases, timestep=sim.timestep, substeps=sim.substeps)
+                      len(kicks) * phases, timestep=sim.timestep, substeps=sim.substeps,
+                      leg_collision=leg_collision)
     size = np.repeat(np.asarray(kicks, dtype=float), phases)
     sign = np.tile(np.where(np.arange(phases) % 2 == 0, 1.0, -1.0), len(kicks))
     at = settle_s + np.tile(np.arange(phases) * 0.8 / phases, len(kicks))
@@ -95,6 +96,7 @@ def kick_sweep(policy_path: str | os.PathLike, kicks: tuple[float, ...] = DEFAUL
     lip = None if width is None or not heights else lip_limit(width / 2, float(np.mean(heights)),
                                                                 runner.model)
     return {"width": width, "speed": speed, "settle_s": settle_s, "window_s": window_s,
+            "leg_collision": leg_collision,
             "phases": phases, "rows": [_nan_to_none(asdict(r)) for r in rows],
             "lip_limit": lip, "lip_ceiling": None if lip is None else lip_ceiling(lip)}
 

@@ -110,7 +110,7 @@ class SimToSim:
 
     def __init__(self, policy: OnnxPolicy, terrain: Terrain, num_envs: int, *,
                  timestep: float, substeps: int, nthread: int = 0,
-                 latency_ms: float = 0.0) -> None:
+                 latency_ms: float = 0.0, leg_collision: bool = False) -> None:
         if abs(timestep * substeps - policy.control_dt) > 1e-9:
             raise DbhlError(f"timestep {timestep} x {substeps} substeps != the policy's control "
                             f"dt {policy.control_dt}")
@@ -118,7 +118,8 @@ class SimToSim:
         self.latency_ms = round(self.latency_steps * timestep * 1000.0, 6)  # as applied
         robot = policy.contract.get("robot", "h1_2")
         self.policy, self.terrain, self.num_envs = policy, terrain, num_envs
-        self.model = build_scene(terrain, robot, RobotModelConfig(timestep=timestep))
+        self.model = build_scene(terrain, robot, RobotModelConfig(timestep=timestep,
+                                                                  leg_collision=leg_collision))
         check_gains(self.model, policy)
         self.substeps = substeps
         self.sim = CpuBackend(self.model, num_envs, nthread=nthread)

@@ -104,6 +104,15 @@ def _collision_primitives(link: LinkFigures, figs: RobotFigures) -> list[dict]:
     return []
 
 
+def _leg_bits(body: str) -> tuple[int, int]:
+    """(contype, conaffinity) bits that make a leg's geoms collide with the other leg's."""
+    for side, own, other in (("left_", col.LEFT_LEG, col.RIGHT_LEG),
+                             ("right_", col.RIGHT_LEG, col.LEFT_LEG)):
+        if body.startswith(side) and any(k in body for k in ("hip", "knee", "ankle")):
+            return own, other
+    return 0, 0
+
+
 def _add_geom(body: mujoco.MjsBody, prim: dict, *, name: str = "", visual: bool,
               rgba: tuple[float, ...], cfg: RobotModelConfig) -> None:
     g = body.add_geom()
@@ -120,8 +129,9 @@ def _add_geom(body: mujoco.MjsBody, prim: dict, *, name: str = "", visual: bool,
     if visual:
         g.contype, g.conaffinity, g.group = 0, 0, col.VISUAL_GROUP
     else:
-        g.contype = col.ROBOT
-        g.conaffinity = col.TERRAIN | (col.ROBOT if cfg.self_collision else 0)
+        own, other = _leg_bits(body.name) if cfg.leg_collision else (0, 0)
+        g.contype = col.ROBOT | own
+        g.conaffinity = col.TERRAIN | (col.ROBOT if cfg.self_collision else 0) | other
         g.group = col.COLLISION_GROUP
         g.friction = np.array([cfg.foot_friction, 0.005, 0.0001])
         g.priority = 1  # the robot's friction decides its contacts (friction randomization)
@@ -193,7 +203,7 @@ def _add_sensor(spec: mujoco.MjSpec, name: str, stype: mujoco.mjtSensor, objtype
         setattr(s, k, v)
 
 
-def _add_sensors(spec: mujoco.MjSpec) -> None:
+def _add_sensors(spec: mujoco.MjSpec, cfg: RobotModelConfig) -> None:
     S = mujoco.mjtSensor
     site, body = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_BODY
     _add_sensor(spec, "imu_quat", S.mjSENS_FRAMEQUAT, site, "imu")
@@ -210,15 +220,18 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
     data_bits = sum(1 << int(f) for f in (fields.mjCONDATA_FOUND, fields.mjCONDATA_FORCE,
                                           fields.mjCONDATA_TORQUE, fields.mjCONDATA_POS))
     netforce = 3  # mjtConDataReduce: net wrench of all matching contacts, in the world frame
+    # with the legs colliding, a contact sensor matches only contacts with the world body's geoms
+    # (the terrain), so a foot on the other foot is not "foot on ground" nor a body-terrain touch
+    ground = {"reftype": body, "refname": "world"} if cfg.leg_collision else {}
     for side, foot in FEET.items():
         _add_sensor(spec, f"{side}_foot_contact", S.mjSENS_CONTACT, body, foot,
-                    intprm=[data_bits, netforce, 1])
+                    intprm=[data_bits, netforce, 1], **ground)
         _add_sensor(spec, f"{side}_sole_pos", S.mjSENS_FRAMEPOS, site, SOLE_SITES[side])
         _add_sensor(spec, f"{side}_sole_linvel", S.mjSENS_FRAMELINVEL, site, SOLE_SITES[side])
     found_only = 1 << int(fields.mjCONDATA_FOUND)
     for name, (target, subtree) in TOUCH_SENSORS.items():
         _add_sensor(spec, name, S.mjSENS_CONTACT, mujoco.mjtObj.mjOBJ_XBODY if subtree else body,
-                    target, intprm=[found_only, 0, 1])
+                    target, intprm=[found_only, 0, 1], **ground)
 
 
 def _add_actuators(spec: mujoco.MjSpec, figs: RobotFigures, cfg: RobotModelConfig) -> None:
@@ -251,7 +264,7 @@ def build_robot_spec(robot: str = "h1_2", cfg: RobotModelConfig | None = None) -
     for link in figs.links:  # parents precede children in the figures
         bodies[link.name] = _add_link(bodies[link.parent], link, figs, cfg)
     _add_sites(spec, figs)
-    _add_sensors(spec)
+    _add_sensors(spec, cfg)
     _add_actuators(spec, figs, cfg)
     return spec
 

@@ -18,6 +18,9 @@ class RobotModelConfig:
     # always collide. Self-collision is off: robot geoms never collide with each other.
     body_collision: bool = True
     self_collision: bool = False
+    # The two legs' shapes (thigh, shank, foot) collide with each other, so a swing foot cannot
+    # pass through the stance foot. Off by default: the policies trained so far never felt it.
+    leg_collision: bool = False
     foot_friction: float = 1.0
     # MuJoCo's native actuator delay reads ctrl from a history of past samples; room for a delay
     # of up to delay_samples - 2 physics steps (20 ms at dt 0.005). The delay itself is 0 here

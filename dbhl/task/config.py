@@ -27,6 +27,7 @@ class SimConfig:
     timestep: float = 0.005  # s, physics step
     substeps: int = 4  # physics steps per control step: 50 Hz control
     nthread: int = 0  # CPU backend threads (0: all cores)
+    leg_collision: bool = False  # the legs collide with each other (RobotModelConfig)
     # MuJoCo Warp only: constraint rows and contacts allocated per world (dbhl.sim.warp); a
     # world that runs out is reset as unstable and counted (Sim/overflow_total)
     njmax: int = DEFAULT_NJMAX

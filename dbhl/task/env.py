@@ -89,7 +89,8 @@ class DbhlEnv(VecEnv):
         # ---- world ----
         self.terrain = make_track(cfg.track) if cfg.track else make_grid(cfg.curriculum.grid)
         self.model = build_scene(self.terrain, cfg.robot,
-                                 RobotModelConfig(timestep=cfg.sim.timestep),
+                                 RobotModelConfig(timestep=cfg.sim.timestep,
+                                                  leg_collision=cfg.sim.leg_collision),
                                  sleep=backend != "warp")  # Warp: no per-tree sleep policy
         self.sim = make_backend(backend, self.model, self.num_envs, nthread=cfg.sim.nthread,
                                 device=str(self.device), njmax=cfg.sim.njmax,
