@@ -477,19 +477,22 @@ def test_the_kick_sweep_reads_the_kick_off_the_centre_of_mass(zero_policy):
     assert r["lip_limit"] is None and r["width"] is None
 
 
-def test_dbhl_eval_kick_sweep_writes_each_sweep(zero_policy, tmp_path, capsys):
+@pytest.mark.parametrize("legs", [[], ["--leg-collision"]])
+def test_dbhl_eval_kick_sweep_writes_each_sweep(zero_policy, tmp_path, capsys, legs):
     out = tmp_path / "kicks"
     assert main(["eval", str(zero_policy), "--kick-sweep", "0.3", "--episodes", "2",
-                 "--widths", "0.35", "--out", str(out)]) == 0
+                 "--widths", "0.35", "--out", str(out), *legs]) == 0
     data = json.loads((out / "kicks.json").read_text())
     assert [s["width"] for s in data["sweeps"]] == [None, 0.35]
     for sweep in data["sweeps"]:
+        assert sweep["leg_collision"] == bool(legs)
         (row,) = sweep["rows"]
         assert row["episodes"] == 2 and row["delta_vy"] == 0.3
         # the held pose topples before the kick at 3 s: nothing to measure, and the table says so
         assert row["fell_before"] == 2 and row["falls"] == 0 and row["com_travel"] is None
     text = capsys.readouterr().out
     assert "one sideways kick on open ground" in text and "the flat 0.35 m path" in text
+    assert text.count("legs colliding") == (2 if legs else 0)
     assert text.count("| 0.30 | 0/0 (2 before it) | — |") == 2
 
 

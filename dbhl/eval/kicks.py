@@ -142,6 +142,8 @@ def falls_of_kicked(row: dict[str, Any]) -> str:
 def format_kick_sweep(result: dict[str, Any]) -> str:
     where = ("open ground" if result["width"] is None
              else f"the flat {result['width']:.2f} m path")
+    if result.get("leg_collision"):  # sweeps stored before the option have no such key
+        where += ", legs colliding"
     lines = [f"one sideways kick on {where} after {result['settle_s']:g} s at "
              f"{result['speed']:g} m/s ({result['phases']} phases, both directions); CoM travel "
              f"within {result['window_s']:g} s, the LIP capture offset v/ω, the outermost sole "
