@@ -9,6 +9,7 @@ import pytest
 from dbhl.errors import DbhlError
 from dbhl.experiments.lineage import (
     kick_summary,
+    legs_summary,
     markdown_tables,
     narrow,
     setting_metrics,
@@ -42,7 +43,8 @@ def test_segments_then_record_then_resume(tmp_path):
     record = update_lineage(run_dir, episodes=1, log=said.append)
     last = record["segments"][-1]
     assert set(last["eval"]) == {"walk", "walk_0.3", "walk_10ms", "stand", "narrow",
-                                 "narrow_30", "realworld"}
+                                 "narrow_30", "realworld", "narrow_legs", "narrow_30_legs",
+                                 "realworld_legs"}
     assert last["eval"]["walk_10ms"]["sim"]["name"] == "train"
     assert last["milestones"] == {"walks": False, "narrow": False}  # 2 iterations: no walker
     # Table I waits until it walks
@@ -132,6 +134,17 @@ def test_the_tables_kick_cell_is_the_03_kicks_catch_and_the_falls_on_the_path():
     assert kick_summary([]) == "—"
 
 
+def test_the_tables_legs_cell_is_the_narrow_settings_with_the_legs_colliding():
+    def res(sr, falls, episodes):
+        return {"settings": {"x": {"success_rate": sr, "mxd": 4.0, "falls": falls,
+                                   "episodes": episodes}}}
+    ev = {"narrow_legs": res(0.42, 87, 100), "narrow_30_legs": res(0.23, 92, 100),
+          "realworld_legs": res(1.0, 20, 20)}
+    assert legs_summary(ev) == "0.42 (87/100) / 0.23 (92/100) / 1.00 (20/20)"
+    assert legs_summary({"narrow_legs": res(0.5, 1, 2)}) == "0.50 (1/2) / — / —"
+    assert legs_summary({"narrow": res(0.9, 0, 100)}) == "—"  # evaluated before the option
+
+
 def test_milestones_from_results():
     def res(sr, falls=0, mxd=4.0):
         return {"settings": {"x_1.00": {"success_rate": sr, "mxd": mxd, "falls": falls}}}
@@ -171,9 +184,11 @@ def test_table1_runs_once_it_walks(monkeypatch, walking, full, table1):
     import dbhl.experiments.lineage as lineage
 
     ran: list[tuple] = []
+    legs: list[bool] = []
 
     def fake(policy, cfg, track=None, progress=False):
         ran.append((cfg.terrains, cfg.latency_ms, track))
+        legs.append(cfg.leg_collision)
         sr = 1.0 if walking else 0.0
         return {"sim": {}, "results": {"x": {"1.00": {"success_rate": sr, "mxd": 0.5,
                                                      "falls": 0, "episodes": 1}}}}
@@ -181,6 +196,10 @@ def test_table1_runs_once_it_walks(monkeypatch, walking, full, table1):
     monkeypatch.setattr(ev, "evaluate", fake)
     out = lineage.evaluate_suite("unused", full=full, log=lambda _: None)
     assert ("table1" in out) == table1 and ("table1_10ms" in out) == table1
-    assert len(ran) == len(out) == 7 + 2 * table1
+    assert len(ran) == len(out) == 10 + 2 * table1
+    # the milestone's three settings once more with the legs colliding, and only those
+    colliding = [n for n, on in zip(out, legs, strict=True) if on]
+    assert colliding == ["narrow_legs", "narrow_30_legs", "realworld_legs"]
+    assert ran[7:10] == ran[4:7]  # the same terrains and track
     if table1:
         assert ran[-1] == (("flat", "slope", "stairs"), 10.0, None)

@@ -44,8 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Copy RUN's segments (segments.json: one per start or resume) into the "
         "lineage record and evaluate the run's exported policy with the fixed suite (walk, "
         "walk at 0.3 m/s, walk with 10 ms latency and start noise, stand, flat 0.35 and 0.30 m "
-        "with pushes, the real-world track; the nine Table I settings with and without latency "
-        "once it walks, or with --full). Results go to the newest segment.")
+        "with pushes, the real-world track, and those three again with the legs colliding; the "
+        "nine Table I settings with and without latency once it walks, or with --full). Results "
+        "go to the newest segment.")
     li.add_argument("run", help="the lineage's run directory")
     li.add_argument("--record", default=None, help="default: RUN/LINEAGE.json")
     li.add_argument("--episodes", type=int, default=None,

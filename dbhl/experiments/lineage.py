@@ -43,6 +43,7 @@ WALK_BAR = 0.9  # milestone "walks": success on open ground and the 1.0 m path a
 # zero command (5.8 m in 25 s) does not stand, however upright it stays
 STAND_DRIFT = 1.0  # m, mean x-displacement in the 25 s standing episodes
 NARROW_BARS = {"narrow": 0.9, "narrow_30": 0.8, "realworld": 0.8}  # milestone "narrow"
+LEGS = "_legs"  # suite entries of the narrow settings with the legs colliding
 KICK_WIDTHS = (None, 0.35)  # the kick sweep's open ground, and the pushed test's narrowest bar
 KICK_SHOWN = 0.3  # m/s, the kick whose catch the markdown table shows: where the falls begin
 
@@ -65,6 +66,11 @@ def suite(episodes: int | None = None, *, full: bool = False
         "narrow_30": (EvalConfig(terrains=("flat",), widths=(0.30,), episodes=ep(100)), None),
         "realworld": (EvalConfig(episodes=ep(20)), "realworld"),
     }
+    # the milestone's settings again with the legs colliding: whether its walking needs the
+    # soles to pass through each other (docs/eval.md, --leg-collision)
+    for name in NARROW_BARS:
+        cfg, track = out[name]
+        out[f"{name}{LEGS}"] = (replace(cfg, leg_collision=True), track)
     if full:
         out["table1"] = (EvalConfig(episodes=ep(100)), None)
         out["table1_10ms"] = (EvalConfig(episodes=ep(100), latency_ms=10.0, start_noise=0.02),
@@ -205,10 +211,11 @@ def markdown_tables(record: dict[str, Any]) -> str:
              "load avg (1/5/15) | steal | code |", "|---|---|---:|---:|---:|---|---|---:|---|"]
     evals = ["| segment | env steps | walk 0.5 m/s open / path | walk 0.3 m/s open / path | "
              "walk 0.5 m/s, 10 ms + start noise | zero command 25 s | flat 0.35 m, pushes | "
-             "flat 0.30 m, pushes | real-world track | walked at 0.3 / 0.5 m/s | "
+             "flat 0.30 m, pushes | real-world track | legs colliding: flat 0.35 / 0.30 m, "
+             "real-world | walked at 0.3 / 0.5 m/s | "
              f"{KICK_SHOWN:g} m/s kick: CoM travel / capture offset, stance; falls on "
              f"{KICK_WIDTHS[-1]:g} m |",
-             "|---|---:|---|---|---|---|---|---|---|---|---|"]
+             "|---|---:|---|---|---|---|---|---|---|---|---|---|"]
     for i, seg in enumerate(record["segments"], 1):
         host = seg.get("host", {})
         load = " / ".join(f"{x:.1f}" for x in host.get("load_avg_1_5_15", []))
@@ -224,13 +231,25 @@ def markdown_tables(record: dict[str, Any]) -> str:
             continue
         cells = [_cell(ev.get(k)) for k in ("walk", "walk_0.3", "walk_10ms")]
         cells.append(stand_summary(ev["stand"]) if "stand" in ev else "—")
-        cells += [_cell(ev.get(k), falls=True) for k in ("narrow", "narrow_30", "realworld")]
+        cells += [_cell(ev.get(k), falls=True) for k in NARROW_BARS]
+        cells.append(legs_summary(ev))
         speeds = {r["command"]: r["speed"] for r in seg.get("tracking", {}).get("rows", [])}
         cells.append(" / ".join("—" if speeds.get(c) is None else f"{speeds[c]:.2f}"
                                 for c in (0.3, 0.5)) if speeds else "—")
         cells.append(kick_summary(seg.get("kicks", [])))
         evals.append(f"| {i} | {seg['end_env_steps'] / 1e6:.2f}M | " + " | ".join(cells) + " |")
     return "\n".join(train) + "\n\n" + "\n".join(evals) + "\n"
+
+
+def legs_summary(results: dict[str, Any]) -> str:
+    """The narrow settings with the legs colliding: success (falls) each, or — if not run."""
+    parts = []
+    for name in NARROW_BARS:
+        entry = results.get(f"{name}{LEGS}")
+        parts.append("—" if not entry else " / ".join(
+            f"{m['success_rate']:.2f} ({m.get('falls')}/{m.get('episodes')})"
+            for m in entry["settings"].values()))
+    return "—" if set(parts) == {"—"} else " / ".join(parts)
 
 
 def stand_summary(entry: dict[str, Any]) -> str:
