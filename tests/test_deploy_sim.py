@@ -118,6 +118,13 @@ def test_remote_script():
         SimRobot(SimRobotConfig(track="moon"))
 
 
+@pytest.mark.parametrize("on", [False, True])
+def test_the_simulated_robots_legs_collide_when_asked(on):
+    m = SimRobot(SimRobotConfig(hoisted=True, script="", leg_collision=on)).model
+    left, right = m.geom("left_foot").id, m.geom("right_foot").id
+    assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
+
+
 def _lockstep(policy, cfg: DeployConfig) -> tuple[SimRobot, Controller, list[Phase]]:
     """The safety sequence on the simulated robot, commands applied as they are computed: in
     the air through zero torque and the move, released at A (3 s), the left stick forward

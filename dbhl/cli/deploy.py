@@ -71,6 +71,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--domain", type=int, default=1)
     s.add_argument("--interface", default="lo")
     s.add_argument("--hoisted", action="store_true", help="never release the gantry")
+    s.add_argument("--leg-collision", action="store_true",
+                   help="the legs collide with each other (default: a swing foot passes "
+                   "through the other foot, as in training and dbhl eval by default)")
     s.add_argument("--remote", default=None, help="remote script, e.g. '1:start 4:A 4:release "
                    "4.5:ly=1.0' (the default); times count from the first valid LowCmd")
     s.add_argument("--mode-machine", type=int, default=6)
@@ -150,6 +153,7 @@ def sim_robot(args: argparse.Namespace) -> int:
         check_writable_dir(Path(args.stats).parent, "the directory of --stats")
     robot = SimRobot(SimRobotConfig(track=args.track, hoisted=args.hoisted,
                                     mode_machine=args.mode_machine,
+                                    leg_collision=args.leg_collision,
                                     script=DEFAULT_SCRIPT if args.remote is None else args.remote))
     if args.realtime is not None:
         from dbhl.deploy.realtime import request_realtime

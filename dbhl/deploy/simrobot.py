@@ -42,6 +42,7 @@ class SimRobotConfig:
     mode_machine: int = 6  # what an H1-2 reported (deploy.md)
     hoisted: bool = False  # never released from the gantry
     script: str = DEFAULT_SCRIPT
+    leg_collision: bool = False  # the legs collide with each other (RobotModelConfig)
 
 
 @dataclass
@@ -92,7 +93,8 @@ class SimRobot:
                 raise DbhlError(f"unknown track {cfg.track!r}; allowed: {PLANAR}, "
                                 f"{', '.join(track_names())}")
             self.terrain = make_track(cfg.track)
-        self.model = build_scene(self.terrain, cfg.robot, RobotModelConfig(timestep=cfg.timestep))
+        self.model = build_scene(self.terrain, cfg.robot, RobotModelConfig(
+            timestep=cfg.timestep, leg_collision=cfg.leg_collision))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.nmotor = m.nu
