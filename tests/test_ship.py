@@ -26,7 +26,8 @@ def _suite(success: float, mxd: float, falls: int) -> dict:
     settings = {"walk": ("planar_1.00", "flat_1.00"), "walk_0.3": ("planar_1.00", "flat_1.00"),
                 "walk_10ms": ("planar_1.00", "flat_1.00"), "stand": ("planar_1.00",),
                 "narrow": ("flat_0.35",), "narrow_30": ("flat_0.30",),
-                "realworld": ("realworld_0.25",)}
+                "realworld": ("realworld_0.25",), "narrow_legs": ("flat_0.35",),
+                "narrow_30_legs": ("flat_0.30",), "realworld_legs": ("realworld_0.25",)}
     assert set(settings) == set(REQUIRED)
     # standing, the x-displacement is drift: the better policy drifts less
     return {name: {"sim": {"name": "train"},
@@ -76,7 +77,7 @@ def test_a_better_policy_ships_with_its_milestones(tmp_path):
     assert "open ground 1.00 (MXD 6.00 m, 0/20 falls)" in written["milestones"]["walks"]["detail"]
     assert written["replaced"]["iteration"] == 10 and written["replaced"]["regressions"] == []
     assert all(r["worse"] == [] for r in written["replaced"]["comparison"])
-    assert len(written["replaced"]["comparison"]) == 10  # every setting of the suite, compared
+    assert len(written["replaced"]["comparison"]) == 13  # every setting of the suite, compared
     assert "| 1 | 0–30 | 184,320 |" in (to / "TRAINING.md").read_text()
     assert any("WORSE" not in line and "narrow" in line for line in said)
     again = ship(lineage, to, log=said.append)  # the same iteration again: replaces nothing
