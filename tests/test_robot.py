@@ -278,10 +278,19 @@ def _can_collide(m: mujoco.MjModel, a: int, b: int) -> bool:
                 (m.geom_contype[b] & m.geom_conaffinity[a]))
 
 
+def _branch(m: mujoco.MjModel, body: int) -> int:
+    """The child of the floating base whose subtree holds `body` (the base gives itself)."""
+    while m.body_parentid[m.body_parentid[body]] != 0:
+        body = m.body_parentid[body]
+    return body
+
+
 def _leg(m: mujoco.MjModel, g: int) -> str | None:
-    body = m.body(m.geom_bodyid[g]).name
+    """The leg a geom belongs to, read from the kinematic tree (not from body names): the
+    branch of the floating base that ends in that side's foot."""
+    branch = _branch(m, m.geom_bodyid[g])
     for side in ("left", "right"):
-        if body.startswith(f"{side}_") and any(k in body for k in ("hip", "knee", "ankle")):
+        if branch == _branch(m, m.geom_bodyid[m.geom(f"{side}_foot").id]):
             return side
     return None
 
