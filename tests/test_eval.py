@@ -107,6 +107,46 @@ def test_leg_collision_reaches_the_eval_model(zero_policy, on):
     assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
 
 
+def _spy_on_leg_collision(monkeypatch, module: str) -> list[bool]:
+    """Patch `module`'s SimToSim to record, per runner built, whether its feet can collide."""
+    seen = []
+
+    class Spy(SimToSim):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            m = self.model
+            left, right = m.geom("left_foot").id, m.geom("right_foot").id
+            seen.append(bool(m.geom_contype[left] & m.geom_conaffinity[right]))
+
+    monkeypatch.setattr(f"{module}.SimToSim", Spy)
+    return seen
+
+
+@pytest.mark.parametrize("legs", [[], ["--leg-collision"]])
+def test_dbhl_eval_push_test_writes_its_trace(zero_policy, tmp_path, capsys, monkeypatch, legs):
+    seen = _spy_on_leg_collision(monkeypatch, "dbhl.eval.evaluate")
+    assert main(["eval", str(zero_policy), "--push-test", "--no-snapshots", "--out",
+                 str(tmp_path), *legs]) == 0
+    assert seen == [bool(legs)]
+    data = json.loads((tmp_path / "push.json").read_text())
+    assert data["leg_collision"] == bool(legs) and data["width"] == 0.30
+    (trace,) = data["traces"].values()
+    assert len(trace["t"]) == len(trace["zmp_distance"]) > 0
+    assert trace["zmp_distance"][0] is not None  # upright at first
+    # the held pose is pushed off the path and falls, and the line says when
+    assert trace["fell"] and f"fell at {trace['fall_time']:.2f} s" in capsys.readouterr().out
+    assert (tmp_path / "push_zmp.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("legs", [[], ["--leg-collision"]])
+def test_dbhl_eval_speed_map_takes_leg_collision(zero_policy, tmp_path, monkeypatch, legs):
+    seen = _spy_on_leg_collision(monkeypatch, "dbhl.eval.tracking")
+    assert main(["eval", str(zero_policy), "--speed-map", "0.3", "--episodes", "1",
+                 "--duration", "6", "--out", str(tmp_path), *legs]) == 0
+    assert seen == [bool(legs)]
+    assert json.loads((tmp_path / "speed_map.json").read_text())["leg_collision"] == bool(legs)
+
+
 def test_a_push_moves_the_robot_sideways(zero_policy):
     policy = OnnxPolicy(zero_policy)
     sim = sim_settings("eval", policy.contract)
@@ -394,8 +434,6 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     (["eval", "{policy}", "--start-noise", "0.6"], "start_noise=0.6 is out of range"),
     (["eval", "{policy}", "--out", "{file}/sub"], "/file' is not a directory"),
     (["eval", "{policy}", "--push-test", "--latency-ms", "20"], "not to --push-test"),
-    (["eval", "{policy}", "--push-test", "--leg-collision"], "not to --push-test"),
-    (["eval", "{policy}", "--speed-map", "--leg-collision"], "not to --speed-map"),
     (["eval", "{policy}", "--kick-sweep", "0"], "allowed: kicks in (0, 3] m/s"),
     (["eval", "{policy}", "--kick-sweep", "--track", "realworld"], "--track and --terrains"),
     (["eval", "{policy}", "--kick-sweep", "--widths", "3"], "width=3.0 is out of range"),

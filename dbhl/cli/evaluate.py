@@ -91,17 +91,19 @@ def evaluate(args: argparse.Namespace) -> int:
     args.episodes = args.episodes or 100
     args.sim = args.sim or "eval"
     if args.push_test:
-        if args.latency_ms or args.start_noise or args.leg_collision:
-            raise DbhlError("--latency-ms, --start-noise and --leg-collision apply to the "
-                            "settings' evaluation, not to --push-test")
+        if args.latency_ms or args.start_noise:
+            raise DbhlError("--latency-ms and --start-noise apply to the settings' evaluation, "
+                            "not to --push-test")
         for other in args.compare:
             load_policy(other)
         width = args.widths[0] if args.widths else 0.30
         check_writable_dir(out)
         traces = push_test([args.policy, *args.compare], out, width=width,
-                           snapshots=not args.no_snapshots, sim_name=args.sim)
+                           snapshots=not args.no_snapshots, sim_name=args.sim,
+                           leg_collision=args.leg_collision)
         for name, tr in traces.items():
-            peak = max(tr["zmp_distance"]) if tr["zmp_distance"] else float("nan")
+            upright = [v for v in tr["zmp_distance"] if v is not None]
+            peak = max(upright) if upright else float("nan")
             state = f"fell at {tr['fall_time']:.2f} s" if tr["fell"] else "stood"
             print(f"{name}: {state}, "
                   f"peak ZMP distance {peak:.3f} m")
@@ -138,13 +140,11 @@ def _speed_map(args: argparse.Namespace, out: Path) -> int:
     bad = [v for v in commands if not -2.0 <= v <= 2.0]
     if bad:
         raise DbhlError(f"--speed-map {bad[0]}; allowed: commands in [-2, 2] m/s")
-    if args.leg_collision:
-        raise DbhlError("--leg-collision applies to the settings' evaluation and --kick-sweep, "
-                        "not to --speed-map")
     check_writable_dir(out)
     result = speed_map(args.policy, commands, episodes=args.episodes or 4,
                        duration_s=args.duration or 20.0,
-                       sim=args.sim or "train", seed=args.seed)
+                       sim=args.sim or "train", seed=args.seed,
+                       leg_collision=args.leg_collision)
     paths = write_speed_map(result, out)
     print(format_speed_map(result))
     print(f"wrote {', '.join(str(p) for p in paths)}")

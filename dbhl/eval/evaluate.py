@@ -113,8 +113,8 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
 
 def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: float = 0.30,
               at_s: float = 0.1, delta_vy: float = 0.6, duration_s: float = 4.0,
-              episodes: int = 1, sim_name: str = "eval", snapshots: bool = True
-              ) -> dict[str, Any]:
+              episodes: int = 1, sim_name: str = "eval", snapshots: bool = True,
+              leg_collision: bool = False) -> dict[str, Any]:
     """The paper's Fig. 5: a lateral push Δv_y at t = 0.1 s on the narrow flat path; the
     ZMP distance over time of each policy on one plot (+ offscreen snapshots)."""
     cfg = EvalConfig(terrains=("flat",), widths=(width,), episodes=episodes)
@@ -126,26 +126,38 @@ def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: flo
         sim: SimSettings = sim_settings(sim_name, policy.contract, duration_s=duration_s,
                                         speed=0.3 if sim_name == "eval" else 0.5)
         runner = SimToSim(policy, setting_terrain("flat", width, cfg), episodes,
-                          timestep=sim.timestep, substeps=sim.substeps)
+                          timestep=sim.timestep, substeps=sim.substeps,
+                          leg_collision=leg_collision)
         res = runner.run(duration_s, sim.speed, push=single_push(episodes, at_s, delta_vy),
                          record=True)
         name = _policy_name(path, traces)
-        traces[name] = {"t": res.times.tolist(), "zmp_distance": np.nanmean(
-            res.zmp_distance, axis=1).tolist() if np.isfinite(res.zmp_distance).any() else [],
-            "fell": bool(res.fell.any()), "fall_time": float(res.fall_time.min())}
+        fell = bool(res.fell.any())
+        traces[name] = {"t": res.times.tolist(), "zmp_distance": _mean_of_upright(
+            res.zmp_distance), "fell": fell,
+            "fall_time": float(res.fall_time.min()) if fell else None}
         if snapshots:
             from dbhl.viz.snapshots import push_snapshots
 
             one = SimToSim(policy, setting_terrain("flat", width, cfg), 1,
-                           timestep=sim.timestep, substeps=sim.substeps)
+                           timestep=sim.timestep, substeps=sim.substeps,
+                           leg_collision=leg_collision)
             push_snapshots(one, single_push(1, at_s, delta_vy), out / f"push_{name}.png")
-    _plot_push(traces, out / "push_zmp.png", at_s)
+    _plot_push(traces, out / "push_zmp.png", at_s, leg_collision)
     write_json(out / "push.json", {"width": width, "at_s": at_s, "delta_vy": delta_vy,
-                                   "traces": traces})
+                                   "leg_collision": leg_collision, "traces": traces})
     return traces
 
 
-def _plot_push(traces: dict, path: Path, at_s: float) -> None:
+def _mean_of_upright(zmp_distance: np.ndarray) -> list[float | None]:
+    """Per time step, the mean over the worlds still upright (NaN marks a fallen world);
+    None where none is (JSON has no NaN)."""
+    finite = np.isfinite(zmp_distance)
+    total = np.where(finite, zmp_distance, 0.0).sum(axis=1)
+    count = finite.sum(axis=1)
+    return [float(t / c) if c else None for t, c in zip(total, count, strict=True)]
+
+
+def _plot_push(traces: dict, path: Path, at_s: float, leg_collision: bool) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,12 +165,14 @@ def _plot_push(traces: dict, path: Path, at_s: float) -> None:
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
     for name, tr in traces.items():
-        if tr["zmp_distance"]:
-            ax.plot(tr["t"], tr["zmp_distance"], label=name + (" (fell)" if tr["fell"] else ""))
+        z = [np.nan if v is None else v for v in tr["zmp_distance"]]
+        if np.isfinite(z).any():
+            ax.plot(tr["t"], z, label=name + (" (fell)" if tr["fell"] else ""))
     ax.axvline(at_s, color="k", lw=0.8, ls="--")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("ZMP distance (m)")
-    ax.set_title(f"lateral push Δv_y at t = {at_s:.1f} s")
+    legs = ", legs colliding" if leg_collision else ""
+    ax.set_title(f"lateral push Δv_y at t = {at_s:.1f} s{legs}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     save_figure(fig, path)

@@ -26,7 +26,8 @@ DEFAULT_COMMANDS = (0.0, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)  # m/s
 
 def speed_map(policy_path: str | os.PathLike, commands=DEFAULT_COMMANDS, *, episodes: int = 4,
               duration_s: float = 20.0, settle_s: float = 5.0, sim: str = "train",
-              start_noise: float = 0.02, seed: int = 0) -> dict[str, Any]:
+              start_noise: float = 0.02, seed: int = 0, leg_collision: bool = False
+              ) -> dict[str, Any]:
     """{"rows": [{command, speed, speed_std, falls, episodes, lateral_m}], ...conditions}."""
     from dbhl.eval.evaluate import setting_terrain
 
@@ -36,7 +37,7 @@ def speed_map(policy_path: str | os.PathLike, commands=DEFAULT_COMMANDS, *, epis
     policy = OnnxPolicy(policy_path)
     s = sim_settings(sim, policy.contract, duration_s=duration_s, speed=0.0)
     runner = SimToSim(policy, setting_terrain("planar", 1.0, EvalConfig()), episodes,
-                      timestep=s.timestep, substeps=s.substeps)
+                      timestep=s.timestep, substeps=s.substeps, leg_collision=leg_collision)
     rng = np.random.default_rng(seed)
     rows = []
     for v in commands:
@@ -54,7 +55,7 @@ def speed_map(policy_path: str | os.PathLike, commands=DEFAULT_COMMANDS, *, epis
                      "lateral_m": float(lateral.mean()) if lateral.size else None,
                      "falls": int(out.fell.sum()), "episodes": episodes})
     return {"sim": vars(s) | {"name": sim}, "settle_s": settle_s, "start_noise": start_noise,
-            "seed": seed, "rows": rows}
+            "seed": seed, "leg_collision": leg_collision, "rows": rows}
 
 
 def format_speed_map(result: dict[str, Any]) -> str:
@@ -87,7 +88,8 @@ def write_speed_map(result: dict[str, Any], out_dir: str | os.PathLike) -> list[
                         rotation=90, va="bottom", ha="center", color="tab:red")
     ax.set_xlabel("heading command (m/s)")
     ax.set_ylabel("forward speed (m/s)")
-    ax.set_title(f"velocity tracking (after {result['settle_s']:g} s)")
+    legs = ", legs colliding" if result.get("leg_collision") else ""
+    ax.set_title(f"velocity tracking (after {result['settle_s']:g} s{legs})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return [write_json(out / "speed_map.json", result), save_figure(fig, out / "speed_map.png")]
