@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -72,6 +73,17 @@ def stepped():
     data = mujoco.MjData(model)
     copy_world(env, model, data)
     return env, model, data
+
+
+@pytest.mark.parametrize("on", [False, True])
+def test_play_leg_collision_reaches_the_played_model(on, monkeypatch):
+    seen = {}
+    monkeypatch.setattr("dbhl.viz.play.run_play", lambda cfg: seen.setdefault("cfg", cfg))
+    monkeypatch.setattr("dbhl.viz.play.summary", lambda result: "")
+    assert main(["play", "--video", "x.mp4", *(["--leg-collision"] if on else [])]) == 0
+    m = build_env(replace(seen["cfg"], track="flat_0.35")).model
+    left, right = m.geom("left_foot").id, m.geom("right_foot").id
+    assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
 
 
 def _model_scene(model: mujoco.MjModel, data: mujoco.MjData, extra: int) -> mujoco.MjvScene:

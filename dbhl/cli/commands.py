@@ -107,6 +107,7 @@ def play(args: argparse.Namespace) -> int:
 
     cfg = PlayConfig(task=args.task, policy=args.policy, video=args.video, track=args.track,
                      seconds=args.seconds, worlds=args.worlds, seed=args.seed,
-                     width=args.width, height=args.height, speed=args.speed)
+                     width=args.width, height=args.height, speed=args.speed,
+                     leg_collision=args.leg_collision)
     print(summary(run_play(cfg)))
     return 0

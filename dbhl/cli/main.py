@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--track", help="a named track (dbhl terrain --list); default: the grid")
     pl.add_argument("--seconds", type=float, default=10.0, help="simulated time (default 10)")
     pl.add_argument("--worlds", type=int, default=1, help="worlds stepped; world 0 is shown")
+    pl.add_argument("--leg-collision", action="store_true",
+                    help="the legs' collision shapes collide with each other, as dbhl eval "
+                    "--leg-collision (default: as the task's config, where they pass)")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--width", type=int, default=640, help="video width (px)")
     pl.add_argument("--height", type=int, default=480, help="video height (px)")

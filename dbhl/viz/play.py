@@ -40,6 +40,7 @@ class PlayConfig:
     width: int = 640
     height: int = 480
     speed: float | None = None  # a fixed heading command (m/s); None: the task's random ones
+    leg_collision: bool = False  # the legs collide with each other (RobotModelConfig)
 
 
 @dataclass
@@ -106,6 +107,8 @@ def build_env(cfg: PlayConfig):
     if cfg.speed is not None:
         task = replace(task, commands=replace(task.commands, vx=(cfg.speed, cfg.speed),
                                               vy=(0.0, 0.0)))
+    if cfg.leg_collision:
+        task = replace(task, sim=replace(task.sim, leg_collision=True))
     return DbhlEnv(task, training=False)
 
 
