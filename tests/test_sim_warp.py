@@ -1,8 +1,8 @@
 """The MuJoCo Warp backend against the mujoco.batch backend, on Warp's CPU device (few worlds):
 the same trajectories from the same states and controls over 1 s, and the task's observations
 and reward terms; with the action delay, one control step at a time from the same states; the
-delay applied in whole steps late in an episode. Skipped where mujoco-warp is not installed
-(CI installs it)."""
+delay applied in whole steps late in an episode; the legs colliding with each other. Skipped
+where mujoco-warp is not installed (CI installs it)."""
 
 from __future__ import annotations
 
@@ -97,6 +97,58 @@ def test_the_task_gives_the_same_observations_and_reward_terms():
         assert close.float().mean() > 0.97
         torch.testing.assert_close(ex_w["reward_terms"], ex_c["reward_terms"], atol=5e-3,
                                    rtol=0.05)
+
+
+def _leg_collision_backends(gravity: bool, qpos_z: float | None = None):
+    from dbhl.robot.config import RobotModelConfig
+    from dbhl.scene import build_scene, home_qpos
+    from dbhl.sim.cpu import CpuBackend
+    from dbhl.sim.warp import WarpBackend
+    from dbhl.terrain import make_track
+
+    model = build_scene(make_track("flat_0.35"), robot_cfg=RobotModelConfig(leg_collision=True),
+                        sleep=False)
+    if not gravity:
+        model.opt.gravity[:] = 0.0
+    qpos = torch.as_tensor(np.repeat(home_qpos(model)[None], N, 0))
+    if qpos_z is not None:
+        qpos[:, 2] = qpos_z
+    backends = (CpuBackend(model, N), WarpBackend(model, N, device="cpu"))
+    for b in backends:
+        b.reset(torch.arange(N), qpos, torch.zeros(N, model.nv),
+                torch.as_tensor(np.repeat(model.key_ctrl[0][None], N, 0)))
+    return model, backends
+
+
+def _sensor(model, b, name: str) -> np.ndarray:
+    a, d = int(model.sensor(name).adr[0]), int(model.sensor(name).dim[0])
+    return b.sensordata.double().cpu().numpy()[:, a:a + d]
+
+
+def test_leg_collision_on_warp_as_on_the_cpu_backend():
+    """With the legs colliding, the contact sensors match only the terrain (the world body as a
+    second object): standing on the path, both feet read ground contact on both engines; hoisted
+    without gravity, hips driven to cross the legs, the knees are stopped short on both engines
+    and soles pressed together read no ground contact."""
+    model, backends = _leg_collision_backends(gravity=True)
+    for b in backends:
+        for _ in range(10):  # 0.2 s of standing at the home targets
+            assert b.step(4).num_unstable == 0
+        for side in ("left", "right"):
+            assert (_sensor(model, b, f"{side}_foot_contact")[:, 0] > 0).all(), (b, side)
+    model, backends = _leg_collision_backends(gravity=False, qpos_z=2.0)
+    names = [model.actuator(i).name for i in range(model.nu)]
+    roll = model.jnt_qposadr[model.joint("left_hip_roll_joint").id]
+    for b in backends:
+        b.ctrl[:, names.index("left_hip_roll")] = -0.4
+        b.ctrl[:, names.index("right_hip_roll")] = 0.4
+        for _ in range(100):  # 2 s
+            assert b.step(4).num_unstable == 0
+            for side in ("left", "right"):
+                assert (_sensor(model, b, f"{side}_foot_contact")[:, 0] == 0).all(), (b, side)
+        # without leg collision the knees pass each other to the -0.4 rad target
+        # (tests/test_robot.py); here their capsules stop them short
+        assert (b.qpos.double().cpu().numpy()[:, roll] > -0.25).all(), b
 
 
 def test_missing_gpu_is_a_one_line_error():
