@@ -31,6 +31,12 @@ def model() -> mujoco.MjModel:
     return build_scene()
 
 
+def feet_collide(m: mujoco.MjModel) -> bool:
+    """Whether the left foot's geom collides with the right foot's (leg collision on)."""
+    left, right = m.geom("left_foot").id, m.geom("right_foot").id
+    return bool(m.geom_contype[left] & m.geom_conaffinity[right])
+
+
 def home_state(model: mujoco.MjModel, n: int) -> tuple[torch.Tensor, ...]:
     """(qpos, qvel, ctrl) of the `home` keyframe for n worlds, as the backend takes them."""
     from dbhl.scene import HOME_KEY

@@ -10,6 +10,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import feet_collide
 
 from dbhl.cli.demo import PREVIOUS, SHIPPED
 from dbhl.deploy.controller import Controller, DeployConfig, Phase
@@ -121,8 +122,7 @@ def test_remote_script():
 @pytest.mark.parametrize("on", [False, True])
 def test_the_simulated_robots_legs_collide_when_asked(on):
     m = SimRobot(SimRobotConfig(hoisted=True, script="", leg_collision=on)).model
-    left, right = m.geom("left_foot").id, m.geom("right_foot").id
-    assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
+    assert feet_collide(m) == on
 
 
 def _lockstep(policy, cfg: DeployConfig) -> tuple[SimRobot, Controller, list[Phase]]:

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import pytest
 import torch
+from conftest import feet_collide
 
 from dbhl.errors import DbhlError
 from dbhl.task import rewards
@@ -64,8 +65,7 @@ def test_sim_leg_collision_reaches_the_training_model():
     cfg = make_task_config("dbhl", num_envs=1, track="flat_0.35")
     for on in (False, True):
         m = DbhlEnv(replace(cfg, sim=replace(cfg.sim, leg_collision=on))).model
-        left, right = m.geom("left_foot").id, m.geom("right_foot").id
-        assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
+        assert feet_collide(m) == on
 
 
 def test_collision_term_counts_body_contacts():

@@ -11,6 +11,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import feet_collide
 
 import dbhl
 from dbhl.cli.main import main
@@ -103,8 +104,7 @@ def test_leg_collision_reaches_the_eval_model(zero_policy, on):
     sim = sim_settings("eval", policy.contract)
     m = SimToSim(policy, setting_terrain("flat", 0.35, EvalConfig()), 1, timestep=sim.timestep,
                  substeps=sim.substeps, leg_collision=on).model
-    left, right = m.geom("left_foot").id, m.geom("right_foot").id
-    assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
+    assert feet_collide(m) == on
 
 
 def _spy_on_leg_collision(monkeypatch, module: str) -> list[bool]:
@@ -114,9 +114,7 @@ def _spy_on_leg_collision(monkeypatch, module: str) -> list[bool]:
     class Spy(SimToSim):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
-            m = self.model
-            left, right = m.geom("left_foot").id, m.geom("right_foot").id
-            seen.append(bool(m.geom_contype[left] & m.geom_conaffinity[right]))
+            seen.append(feet_collide(self.model))
 
     monkeypatch.setattr(f"{module}.SimToSim", Spy)
     return seen

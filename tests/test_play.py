@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import feet_collide
 
 from dbhl.cli.main import main
 from dbhl.errors import DbhlError
@@ -82,8 +83,7 @@ def test_play_leg_collision_reaches_the_played_model(on, monkeypatch):
     monkeypatch.setattr("dbhl.viz.play.summary", lambda result: "")
     assert main(["play", "--video", "x.mp4", *(["--leg-collision"] if on else [])]) == 0
     m = build_env(replace(seen["cfg"], track="flat_0.35")).model
-    left, right = m.geom("left_foot").id, m.geom("right_foot").id
-    assert bool(m.geom_contype[left] & m.geom_conaffinity[right]) == on
+    assert feet_collide(m) == on
 
 
 def _model_scene(model: mujoco.MjModel, data: mujoco.MjData, extra: int) -> mujoco.MjvScene:

@@ -120,11 +120,6 @@ def _leg_collision_backends(gravity: bool, qpos_z: float | None = None):
     return model, backends
 
 
-def _sensor(model, b, name: str) -> np.ndarray:
-    a, d = int(model.sensor(name).adr[0]), int(model.sensor(name).dim[0])
-    return b.sensordata.double().cpu().numpy()[:, a:a + d]
-
-
 def test_leg_collision_on_warp_as_on_the_cpu_backend():
     """With the legs colliding, the contact sensors match only the terrain (the world body as a
     second object): standing on the path, both feet read ground contact on both engines; hoisted
@@ -135,7 +130,7 @@ def test_leg_collision_on_warp_as_on_the_cpu_backend():
         for _ in range(10):  # 0.2 s of standing at the home targets
             assert b.step(4).num_unstable == 0
         for side in ("left", "right"):
-            assert (_sensor(model, b, f"{side}_foot_contact")[:, 0] > 0).all(), (b, side)
+            assert (b.sensor(f"{side}_foot_contact")[:, 0] > 0).all(), (b, side)
     model, backends = _leg_collision_backends(gravity=False, qpos_z=2.0)
     names = [model.actuator(i).name for i in range(model.nu)]
     roll = model.jnt_qposadr[model.joint("left_hip_roll_joint").id]
@@ -145,7 +140,7 @@ def test_leg_collision_on_warp_as_on_the_cpu_backend():
         for _ in range(100):  # 2 s
             assert b.step(4).num_unstable == 0
             for side in ("left", "right"):
-                assert (_sensor(model, b, f"{side}_foot_contact")[:, 0] == 0).all(), (b, side)
+                assert (b.sensor(f"{side}_foot_contact")[:, 0] == 0).all(), (b, side)
         # without leg collision the knees pass each other to the -0.4 rad target
         # (tests/test_robot.py); here their capsules stop them short
         assert (b.qpos.double().cpu().numpy()[:, roll] > -0.25).all(), b
