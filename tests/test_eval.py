@@ -18,11 +18,11 @@ from dbhl.cli.main import main
 from dbhl.errors import DbhlError
 from dbhl.eval.evaluate import evaluate, setting_terrain, write_outputs
 from dbhl.eval.kicks import kick_sweep, lip_ceiling
-from dbhl.eval.metrics import rear_foot_displacement, summarize
+from dbhl.eval.metrics import leg_gap_summary, rear_foot_displacement, summarize
 from dbhl.eval.push_falls import push_falls
-from dbhl.eval.rollout import Push, SimToSim, random_pushes, single_push
+from dbhl.eval.rollout import LegGap, Push, SimToSim, random_pushes, single_push
 from dbhl.eval.settings import EvalConfig, latency_steps, sim_settings
-from dbhl.robot.build import SOLE_SITES
+from dbhl.robot.build import LEG_GAP_CUTOFF, LEG_GAP_PREFIX, SOLE_SITES
 from dbhl.runtime.policy import OnnxPolicy
 
 SHIPPED = Path(dbhl.__file__).resolve().parent / "assets" / "policies" / "dbhl-cpu"
@@ -387,13 +387,13 @@ def test_start_noise_perturbs_the_spawn_joint_angles_within_r(zero_policy):
 def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     cfg = EvalConfig(terrains=("flat", "stairs"), widths=(0.25, 0.35), episodes=3,
                      duration_s=1.0, sim="train", latency_ms=8.0, start_noise=0.1,
-                     leg_collision=True)
+                     leg_collision=True, leg_gap=True)
     report = evaluate(zero_policy, cfg, progress=False)
     res = report["results"]
     # --sim train steps at the policy's dt 0.005: 8 ms is 1.6 steps, applied as 2 (10 ms)
     assert report["conditions"] == {"latency_ms": 10.0, "latency_steps": 2,
                                     "latency_ms_requested": 8.0, "start_noise": 0.1,
-                                    "leg_collision": True}
+                                    "leg_collision": True, "leg_gap": True}
     assert set(res) == {"flat", "stairs"} and set(res["flat"]) == {"0.25", "0.35"}
     for by_width in res.values():
         for m in by_width.values():
@@ -413,6 +413,13 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
         assert "push_falls" not in res["stairs"][w]
         assert f"| flat {w} | {pf['falls_after_a_push']}/{pf['falls']} |" in table
     assert "Falls after a push" in table
+    # the legs' gap in every setting, over the upright steps of its 3 episodes
+    for t, by_width in res.items():
+        for w, m in by_width.items():
+            gap = m["leg_gap"]
+            assert 0 < gap["upright_steps"] <= 3 * 200 and 0 <= gap["overlap_step_share"] <= 1
+            assert f"| {t} {w} | {gap['overlap_step_share']:.2f} | " in table
+    assert "The legs' collision shapes overlapping" in table
     # every fall has a cause, each cause counts falls only
     for by_width in res.values():
         for m in by_width.values():
@@ -436,6 +443,7 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
     (["eval", "{policy}", "--kick-sweep", "--track", "realworld"], "--track and --terrains"),
     (["eval", "{policy}", "--kick-sweep", "--widths", "3"], "width=3.0 is out of range"),
     (["eval", "{policy}", "--kick-sweep", "--latency-ms", "10"], "do not apply to --kick-sweep"),
+    (["eval", "{policy}", "--kick-sweep", "--leg-gap"], "not to --speed-map, --kick-sweep"),
 ])
 def test_bad_eval_input_is_one_line(argv, message, zero_policy, capsys, tmp_path,
                                     monkeypatch):
@@ -541,3 +549,43 @@ def test_the_lip_ceiling_counts_the_kicks_before_the_success_distance():
     assert none < lip_ceiling(0.3) < lip_ceiling(0.5) < 1.0
     # twice the speed, half the time to 4 m: e^(-6.7 / 6) = 0.33
     assert 0.22 < lip_ceiling(0.0, EvalConfig(speed=0.6)) < 0.45
+
+
+def test_the_leg_gap_counts_the_upright_steps_of_each_world():
+    gap = LegGap.empty(3)
+    gap.update(np.array([0.05, -0.002, 0.01]), np.array([True, True, True]))
+    gap.update(np.array([-0.004, 0.03, -0.5]), np.array([True, True, False]))  # world 2 fell
+    np.testing.assert_allclose(gap.least, [-0.004, -0.002, 0.01])
+    np.testing.assert_array_equal(gap.overlap_steps, [1, 1, 0])
+    np.testing.assert_array_equal(gap.upright_steps, [2, 2, 1])
+    summary = leg_gap_summary(gap.least, gap.overlap_steps, gap.upright_steps)
+    assert summary["overlap_step_share"] == pytest.approx(2 / 5)
+    assert summary["episodes_overlapping"] == 2 and summary["upright_steps"] == 5
+    assert summary["deepest_overlap_m"] == pytest.approx(0.004)
+    assert summary["median_deepest_overlap_m"] == pytest.approx(0.003)
+    assert summary["least_gap_m"] == pytest.approx(-0.004)
+    apart = leg_gap_summary(np.array([0.1]), np.array([0]), np.array([10]))
+    assert apart["overlap_step_share"] == 0 and apart["deepest_overlap_m"] == 0
+
+
+def test_the_leg_gap_is_read_until_each_fall(zero_policy):
+    """The held default pose topples within seconds; until then the legs stand apart (each pair
+    reads MuJoCo's distance at the last step), and the steps after a world's fall are not
+    counted."""
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    runner = SimToSim(policy, setting_terrain("flat", 0.35, EvalConfig()), 4,
+                      timestep=sim.timestep, substeps=sim.substeps, leg_gap=True)
+    out = runner.run(6.0, speed=0.3)
+    assert out.fell.all()
+    steps = np.rint(out.fall_time / policy.control_dt).astype(int) - 1  # upright before the fall
+    np.testing.assert_array_equal(out.leg_gap.upright_steps, steps)
+    assert (out.leg_gap.overlap_steps == 0).all() and (out.leg_gap.least > 0).all()
+    m, data = runner.model, runner.sim.batch.get_data(0)
+    pairs = [(m.sensor_objid[i], m.sensor_refid[i]) for i in range(m.nsensor)
+             if m.sensor(i).name.startswith(LEG_GAP_PREFIX)]
+    assert len(pairs) == 9
+    least = min(mujoco.mj_geomDistance(m, data, a, b, LEG_GAP_CUTOFF, None) for a, b in pairs)
+    assert least == pytest.approx(runner.sim.sensordata.numpy()[0, runner._gap_cols].min())
+    assert SimToSim(policy, setting_terrain("flat", 0.35, EvalConfig()), 1,
+                    timestep=sim.timestep, substeps=sim.substeps).run(0.1, 0.0).leg_gap is None

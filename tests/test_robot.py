@@ -6,7 +6,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from dbhl.robot.build import FEET, SENSORS, SOLE_SITES, build_robot_spec, default_joint_angles
+from dbhl.robot.build import (
+    FEET,
+    LEG_GAP_CUTOFF,
+    LEG_GAP_PREFIX,
+    SENSORS,
+    SOLE_SITES,
+    build_robot_spec,
+    default_joint_angles,
+)
 from dbhl.robot.config import RobotModelConfig
 from dbhl.robot.figures import load_figures
 from dbhl.robot.mirror import controlled_mirror_map, mirror_map
@@ -344,3 +352,46 @@ def test_crossed_legs_stop_each_other_only_with_leg_collision(on):
         assert feet_touched and overlap > -0.03 and roll > -0.25
     else:
         assert overlap < -0.08 and roll == pytest.approx(-0.4, abs=0.03)
+
+
+def _aligned_box_distance(pos_a, size_a, pos_b, size_b) -> float:
+    """Signed distance of two boxes with axes along the world's (hand-derived): apart, the norm
+    of the gaps along the separated axes; overlapping, minus the smallest overlap of the three."""
+    gaps = np.abs(np.asarray(pos_a) - pos_b) - (np.asarray(size_a) + size_b)
+    return float(np.linalg.norm(gaps.clip(0))) if (gaps > 0).any() else float(gaps.max())
+
+
+def test_leg_gap_sensors_read_the_signed_distance_between_the_legs():
+    """One sensor per left-leg and right-leg collision geom (the legs read from the kinematic
+    tree), none without the option; on straight legs rolled in at the hips and back at the
+    ankles the soles stay level boxes, and the sole-sole sensor reads their distance by hand,
+    down to an overlap, and the cutoff beyond it."""
+    assert not [n for n in _sensor_names(build_robot_spec().compile())
+                if n.startswith(LEG_GAP_PREFIX)]
+    m = build_robot_spec(cfg=RobotModelConfig(leg_gap_sensors=True)).compile()
+    solid = [g for g in range(m.ngeom) if m.geom_contype[g] | m.geom_conaffinity[g]]
+    sides = {s: [m.geom(g).name for g in solid if _leg(m, g) == s] for s in ("left", "right")}
+    assert len(sides["left"]) == len(sides["right"]) >= 3  # thigh, shank, foot
+    expected = {f"{LEG_GAP_PREFIX}{a}/{b}" for a in sides["left"] for b in sides["right"]}
+    assert {n for n in _sensor_names(m) if n.startswith(LEG_GAP_PREFIX)} == expected
+    d = mujoco.MjData(m)
+    left, right = m.geom("left_foot").id, m.geom("right_foot").id
+    read = []
+    for roll in (0.0, -0.1, -0.12, -0.15, -0.18):
+        d.qpos[2], d.qpos[7:] = 1.0, 0.0
+        for side, sign in (("left", 1), ("right", -1)):
+            d.qpos[m.jnt_qposadr[m.joint(f"{side}_hip_roll_joint").id]] = sign * roll
+            d.qpos[m.jnt_qposadr[m.joint(f"{side}_ankle_roll_joint").id]] = -sign * roll
+        mujoco.mj_forward(m, d)
+        np.testing.assert_allclose(d.geom_xmat[[left, right]], np.tile(np.eye(3).ravel(), (2, 1)),
+                                   atol=1e-12)  # level soles, axes along the world's
+        hand = _aligned_box_distance(d.geom_xpos[left], m.geom_size[left],
+                                     d.geom_xpos[right], m.geom_size[right])
+        gap = d.sensor(f"{LEG_GAP_PREFIX}left_foot/right_foot").data[0]
+        assert gap == pytest.approx(min(hand, LEG_GAP_CUTOFF), abs=1e-9)
+        read.append(gap)
+    assert read[0] == LEG_GAP_CUTOFF and read[1] < LEG_GAP_CUTOFF and read[-1] < read[-2] < 0
+
+
+def _sensor_names(m: mujoco.MjModel) -> list[str]:
+    return [m.sensor(i).name for i in range(m.nsensor)]

@@ -53,6 +53,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--leg-collision", action="store_true",
                    help="the legs' collision shapes (thigh, shank, foot) collide with each other, "
                    "so a swing foot cannot pass through the stance foot (default: they pass)")
+    e.add_argument("--leg-gap", action="store_true",
+                   help="also measure how close the two legs' collision shapes come (MuJoCo's "
+                   "distance sensors): the share of upright control steps with them "
+                   "overlapping and the deepest overlap, per setting")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--json", action="store_true", help="print the results as JSON")
     e.add_argument("--push-test", action="store_true",
@@ -84,6 +88,10 @@ def evaluate(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_out(args.policy)
     if args.episodes is not None and args.episodes < 1:
         raise DbhlError(f"--episodes {args.episodes}; allowed: >= 1")
+    if args.leg_gap and (args.speed_map is not None or args.kick_sweep is not None
+                         or args.push_test):
+        raise DbhlError("--leg-gap applies to the settings' evaluation, not to --speed-map, "
+                        "--kick-sweep or --push-test")
     if args.speed_map is not None:
         return _speed_map(args, out)
     if args.kick_sweep is not None:
@@ -120,7 +128,7 @@ def evaluate(args: argparse.Namespace) -> int:
     cfg = EvalConfig(episodes=args.episodes, sim=args.sim, duration_s=args.duration,
                      speed=args.speed, seed=args.seed, latency_ms=args.latency_ms,
                      start_noise=args.start_noise, leg_collision=args.leg_collision,
-                     push=PushConfig(max_velocity=args.push), **kw)
+                     leg_gap=args.leg_gap, push=PushConfig(max_velocity=args.push), **kw)
     check_writable_dir(out)  # before the evaluation, not after it
     report = run(args.policy, cfg, track=args.track, progress=not args.json)
     paths = write_outputs(report, out)

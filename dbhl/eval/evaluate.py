@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from dbhl.eval.metrics import summarize
+from dbhl.eval.metrics import leg_gap_summary, summarize
 from dbhl.eval.push_falls import push_falls, push_falls_table
 from dbhl.eval.report import plot_against_width, table1, width_key
 from dbhl.eval.rollout import SimToSim, random_pushes, single_push
@@ -46,7 +46,8 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
     lag = latency_steps(cfg.latency_ms, sim.timestep)
     conditions = {"latency_ms": round(lag * sim.timestep * 1000.0, 6), "latency_steps": lag,
                   "latency_ms_requested": float(cfg.latency_ms),
-                  "start_noise": float(cfg.start_noise), "leg_collision": cfg.leg_collision}
+                  "start_noise": float(cfg.start_noise), "leg_collision": cfg.leg_collision,
+                  "leg_gap": cfg.leg_gap}
     results: dict[str, dict[str, dict]] = {}
     began = time.perf_counter()
     timings = []
@@ -55,7 +56,8 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
             setting_terrain(terrain_name, width, cfg)
         runner = SimToSim(policy, terrain, cfg.episodes, timestep=sim.timestep,
                           substeps=sim.substeps, nthread=cfg.nthread,
-                          latency_ms=cfg.latency_ms, leg_collision=cfg.leg_collision)
+                          latency_ms=cfg.latency_ms, leg_collision=cfg.leg_collision,
+                          leg_gap=cfg.leg_gap)
         push = None
         if terrain_name == "flat":  # the paper's flat setting is the push test
             push = random_pushes(cfg.episodes, sim.duration_s, cfg.push.max_velocity,
@@ -70,6 +72,9 @@ def evaluate(policy_path: str | os.PathLike, cfg: EvalConfig | None = None, *,
                  "unstable": out.unstable, "fall_causes": out.fall_cause_counts()}
         if push is not None:
             entry["push_falls"] = push_falls(out.pushes, out.fall_time, cfg.push.max_velocity)
+        if out.leg_gap is not None:
+            g = out.leg_gap
+            entry["leg_gap"] = leg_gap_summary(g.least, g.overlap_steps, g.upright_steps)
         results.setdefault(terrain_name, {})[key] = entry
     if bar is not None:
         bar.close()
@@ -103,12 +108,26 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
         f"{next(iter(pushed.values()))['window_s']:g} s of a push and before the next one): "
         "falls so followed / all falls, and per size of the push's lateral component the "
         "falls that followed / the pushes.\n\n" + push_falls_table(pushed))
+    footer += _leg_gap_table(report["results"])
     (out / "table1.md").write_text(header + table1(report["results"],
                                                    {name: report["results"]}) + footer + "\n")
     paths["table"] = out / "table1.md"
     paths["plot"] = plot_against_width(report["results"], out / "width.png",
                                        {name: report["results"]})
     return paths
+
+
+def _leg_gap_table(results: dict) -> str:
+    rows = [f"| {t} {w} | {g['overlap_step_share']:.2f} | {g['episodes_overlapping']} / "
+            f"{m['episodes']} | {1000 * g['median_deepest_overlap_m']:.1f} / "
+            f"{1000 * g['deepest_overlap_m']:.1f} |"
+            for t, by_width in results.items() for w, m in by_width.items()
+            if (g := m.get("leg_gap")) is not None]
+    if not rows:
+        return ""
+    return ("\n\nThe legs' collision shapes overlapping (MuJoCo's distance sensors, upright "
+            "control steps only):\n\n| setting | share of steps | episodes | deepest overlap, "
+            "median / max (mm) |\n|---|---|---|---|\n" + "\n".join(rows))
 
 
 def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: float = 0.30,

@@ -54,3 +54,21 @@ def summarize(x_displacement: np.ndarray, success_distance: float = SUCCESS_DIST
     success = (x >= success_distance).astype(np.float64)
     return {"success_rate": float(success.mean()), "success_std": float(success.std()),
             "mxd": float(x.mean()), "mxd_std": float(x.std()), "episodes": int(x.size)}
+
+
+def leg_gap_summary(least: np.ndarray, overlap_steps: np.ndarray,
+                    upright_steps: np.ndarray) -> dict:
+    """How close the two legs' collision shapes came in a setting's upright control steps
+    (dbhl.eval.rollout.LegGap): the share of those steps with the shapes overlapping, pooled
+    over the episodes; the episodes with any overlap; their deepest overlaps (m)."""
+    least = np.asarray(least, dtype=np.float64)
+    overlap = np.asarray(overlap_steps)
+    counted = int(np.asarray(upright_steps).sum())
+    deepest = -least[overlap > 0]
+    return {"overlap_step_share": float(overlap.sum() / counted) if counted else 0.0,
+            "upright_steps": counted,
+            "episodes_overlapping": int((overlap > 0).sum()),
+            "deepest_overlap_m": float(deepest.max()) if deepest.size else 0.0,
+            "median_deepest_overlap_m": float(np.median(deepest)) if deepest.size else 0.0,
+            "least_gap_m": float(least[np.isfinite(least)].min()) if np.isfinite(least).any()
+            else None}

@@ -17,6 +17,11 @@ a sole drops 0.25 m below the walkway (off the path) or it goes numerically unst
 x-displacement is its rear sole's x at its last control step before that (dbhl.eval.metrics)
 minus the start. The episode ends for all worlds at the duration, or earlier when every world
 has fallen.
+
+With `leg_gap`, MuJoCo's distance sensors between every left-leg and right-leg collision shape
+(RobotModelConfig.leg_gap_sensors) are read after every control step while the world is upright:
+the least of them is the legs' gap, negative where the shapes overlap (legs that pass through
+each other, or a contact's soft penetration when the legs collide).
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ import torch
 from dbhl.errors import DbhlError, check_range
 from dbhl.eval.metrics import RearFootDisplacement
 from dbhl.eval.settings import MAX_START_NOISE, latency_steps
-from dbhl.robot.build import FEET
+from dbhl.robot.build import FEET, LEG_GAP_PREFIX
 from dbhl.robot.config import RobotModelConfig
 from dbhl.runtime.frames import quat_to_matrix
 from dbhl.runtime.gains import check_gains
@@ -62,6 +67,24 @@ class Push:
 
 
 @dataclass
+class LegGap:
+    """The two legs' gap over the control steps each world was upright (before its fall)."""
+
+    least: np.ndarray  # (N,) m, the least gap (negative: the deepest overlap)
+    overlap_steps: np.ndarray  # (N,) control steps with the legs' shapes overlapping
+    upright_steps: np.ndarray  # (N,) control steps counted
+
+    @classmethod
+    def empty(cls, n: int) -> LegGap:
+        return cls(np.full(n, np.inf), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+
+    def update(self, gap: np.ndarray, upright: np.ndarray) -> None:
+        self.least = np.where(upright, np.minimum(self.least, gap), self.least)
+        self.overlap_steps += upright & (gap < 0)
+        self.upright_steps += upright
+
+
+@dataclass
 class EpisodeBatch:
     """The outcome of one batch of episodes."""
 
@@ -83,6 +106,7 @@ class EpisodeBatch:
     pushes: Push | None = None  # the kicks as applied: times when each landed, inf never
     # (N, 4) bool, the FALL_CAUSES that held at the step the fall was detected (several can)
     fall_causes: np.ndarray | None = None
+    leg_gap: LegGap | None = None  # with SimToSim(leg_gap=True)
 
     def fall_cause_counts(self) -> dict[str, int]:
         """How many falls each of FALL_CAUSES ended (several can hold at once, so the counts
@@ -110,7 +134,8 @@ class SimToSim:
 
     def __init__(self, policy: OnnxPolicy, terrain: Terrain, num_envs: int, *,
                  timestep: float, substeps: int, nthread: int = 0,
-                 latency_ms: float = 0.0, leg_collision: bool = False) -> None:
+                 latency_ms: float = 0.0, leg_collision: bool = False,
+                 leg_gap: bool = False) -> None:
         if abs(timestep * substeps - policy.control_dt) > 1e-9:
             raise DbhlError(f"timestep {timestep} x {substeps} substeps != the policy's control "
                             f"dt {policy.control_dt}")
@@ -118,8 +143,8 @@ class SimToSim:
         self.latency_ms = round(self.latency_steps * timestep * 1000.0, 6)  # as applied
         robot = policy.contract.get("robot", "h1_2")
         self.policy, self.terrain, self.num_envs = policy, terrain, num_envs
-        self.model = build_scene(terrain, robot, RobotModelConfig(timestep=timestep,
-                                                                  leg_collision=leg_collision))
+        self.model = build_scene(terrain, robot, RobotModelConfig(
+            timestep=timestep, leg_collision=leg_collision, leg_gap_sensors=leg_gap))
         check_gains(self.model, policy)
         self.substeps = substeps
         self.sim = CpuBackend(self.model, num_envs, nthread=nthread)
@@ -134,6 +159,8 @@ class SimToSim:
         self._adr = {n: (int(m.sensor(n).adr[0]), int(m.sensor(n).dim[0])) for n in
                      ("imu_quat", "imu_gyro", "pelvis_pos", "pelvis_quat", "left_sole_pos",
                       "right_sole_pos", "left_foot_contact", "right_foot_contact")}
+        self._gap_cols = np.array([m.sensor_adr[i] for i in range(m.nsensor)
+                                   if m.sensor(i).name.startswith(LEG_GAP_PREFIX)], dtype=int)
 
     def _sensor(self, name: str) -> np.ndarray:
         a, d = self._adr[name]
@@ -179,6 +206,7 @@ class SimToSim:
         landed = np.full(push.times.shape, np.inf) if push is not None else None
         offset = np.full(push.times.shape, np.nan) if push is not None else None
         unstable_total = 0
+        gap = LegGap.empty(n) if len(self._gap_cols) else None
         for k in range(steps):
             t = k * p.control_dt
             qpos_now, qvel_now = self.sim.qpos.numpy(), self.sim.qvel.numpy()
@@ -220,6 +248,8 @@ class SimToSim:
             fall_time[new] = t + p.control_dt
             fell |= now
             walked.update(rear_now, fell)
+            if gap is not None:
+                gap.update(self.sim.sensordata.numpy()[:, self._gap_cols].min(1), ~fell)
             if record:
                 tilt, height = self._upright_state()
                 rears.append(rear_now.copy())
@@ -242,7 +272,7 @@ class SimToSim:
                            x_at_fall=np.where(fell, x_at_fall, np.nan), spawn_qpos=qpos,
                            unstable=unstable_total,
                            pushes=None if push is None else Push(landed, push.delta_v, offset),
-                           fall_causes=causes)
+                           fall_causes=causes, leg_gap=gap)
         if record:
             out.times, out.zmp_distance = np.array(times), np.array(zmp_d)
             out.lateral = np.array(lateral)

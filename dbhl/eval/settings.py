@@ -89,6 +89,7 @@ class EvalConfig:
     latency_ms: float = 0.0  # the action from the observation at t is applied at t + latency
     start_noise: float = 0.0  # rad: joint angles at spawn = default + U(-R, R)
     leg_collision: bool = False  # the legs collide with each other (RobotModelConfig)
+    leg_gap: bool = False  # also measure how close the legs' shapes come (rollout.LegGap)
 
     def __post_init__(self) -> None:
         if not self.terrains or not self.widths:

@@ -57,6 +57,11 @@ TOUCH_SENSORS = {
     "upper_body_touch": ("torso_link", True),
 }
 
+# distance sensors between the legs (RobotModelConfig.leg_gap_sensors), named
+# "leg_gap/<left geom>/<right geom>"; a pair farther apart than the cutoff reads the cutoff
+LEG_GAP_PREFIX = "leg_gap/"
+LEG_GAP_CUTOFF = 0.1  # m
+
 _RGBA = {
     "base": (0.25, 0.25, 0.3, 1.0),
     "torso": (0.7, 0.7, 0.75, 1.0),
@@ -234,6 +239,21 @@ def _add_sensors(spec: mujoco.MjSpec, cfg: RobotModelConfig) -> None:
                     target, intprm=[found_only, 0, 1], **ground)
 
 
+def _add_leg_gap_sensors(spec: mujoco.MjSpec) -> None:
+    """A distance sensor per (left-leg, right-leg) pair of collision geoms; the legs are the
+    bodies that leg collision pairs (thigh, shank, foot)."""
+    legs: dict[int, list[str]] = {col.LEFT_LEG: [], col.RIGHT_LEG: []}
+    for body in spec.bodies:
+        own, _ = _leg_bits(body.name)
+        if own:
+            legs[own] += [g.name for g in body.geoms if g.group == col.COLLISION_GROUP]
+    geom = mujoco.mjtObj.mjOBJ_GEOM
+    for left in legs[col.LEFT_LEG]:
+        for right in legs[col.RIGHT_LEG]:
+            _add_sensor(spec, f"{LEG_GAP_PREFIX}{left}/{right}", mujoco.mjtSensor.mjSENS_GEOMDIST,
+                        geom, left, reftype=geom, refname=right, cutoff=LEG_GAP_CUTOFF)
+
+
 def _add_actuators(spec: mujoco.MjSpec, figs: RobotFigures, cfg: RobotModelConfig) -> None:
     for name in figs.motor_order:
         j = figs.joint(name)
@@ -265,6 +285,8 @@ def build_robot_spec(robot: str = "h1_2", cfg: RobotModelConfig | None = None) -
         bodies[link.name] = _add_link(bodies[link.parent], link, figs, cfg)
     _add_sites(spec, figs)
     _add_sensors(spec, cfg)
+    if cfg.leg_gap_sensors:
+        _add_leg_gap_sensors(spec)
     _add_actuators(spec, figs, cfg)
     return spec
 

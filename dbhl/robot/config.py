@@ -21,6 +21,10 @@ class RobotModelConfig:
     # The two legs' shapes (thigh, shank, foot) collide with each other, so a swing foot cannot
     # pass through the stance foot. Off by default: the policies trained so far never felt it.
     leg_collision: bool = False
+    # Distance sensors between every left-leg and right-leg collision shape (LEG_GAP_PREFIX in
+    # dbhl.robot.build): MuJoCo's signed distance, negative where they overlap. For measuring
+    # (`dbhl eval --leg-gap`), not read by the task.
+    leg_gap_sensors: bool = False
     foot_friction: float = 1.0
     # MuJoCo's native actuator delay reads ctrl from a history of past samples; room for a delay
     # of up to delay_samples - 2 physics steps (20 ms at dt 0.005). The delay itself is 0 here
