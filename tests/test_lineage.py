@@ -8,6 +8,7 @@ import pytest
 
 from dbhl.errors import DbhlError
 from dbhl.experiments.lineage import (
+    _cell,
     kick_summary,
     legs_summary,
     markdown_tables,
@@ -46,6 +47,10 @@ def test_segments_then_record_then_resume(tmp_path):
                                  "narrow_30", "realworld", "narrow_legs", "narrow_30_legs",
                                  "realworld_legs"}
     assert last["eval"]["walk_10ms"]["sim"]["name"] == "train"
+    # the legs' gap measured in the milestone's three settings with the legs passing only
+    gapped = {n for n, e in last["eval"].items()
+              if all("leg_gap" in m for m in e["settings"].values())}
+    assert gapped == {"narrow", "narrow_30", "realworld"}
     assert last["milestones"] == {"walks": False, "narrow": False}  # 2 iterations: no walker
     # Table I waits until it walks
     assert json.loads((run_dir / "LINEAGE.json").read_text()) == record
@@ -145,6 +150,14 @@ def test_the_tables_legs_cell_is_the_narrow_settings_with_the_legs_colliding():
     assert legs_summary({"narrow": res(0.9, 0, 100)}) == "—"  # evaluated before the option
 
 
+def test_the_tables_narrow_cell_shows_the_legs_overlapping_where_measured():
+    m = {"success_rate": 0.44, "mxd": 3.96, "falls": 87, "episodes": 100}
+    gapped = {**m, "leg_gap": {"overlap_step_share": 0.294}}
+    assert _cell({"settings": {"flat_0.35": gapped}}, falls=True) == \
+        "0.44 (MXD 3.96 m, 87/100 falls; legs overlapping in 29 % of the steps)"
+    assert _cell({"settings": {"flat_0.35": m}}, falls=True) == "0.44 (MXD 3.96 m, 87/100 falls)"
+
+
 def test_milestones_from_results():
     def res(sr, falls=0, mxd=4.0):
         return {"settings": {"x_1.00": {"success_rate": sr, "mxd": mxd, "falls": falls}}}
@@ -185,10 +198,12 @@ def test_table1_runs_once_it_walks(monkeypatch, walking, full, table1):
 
     ran: list[tuple] = []
     legs: list[bool] = []
+    gaps: list[bool] = []
 
     def fake(policy, cfg, track=None, progress=False):
         ran.append((cfg.terrains, cfg.latency_ms, track))
         legs.append(cfg.leg_collision)
+        gaps.append(cfg.leg_gap)
         sr = 1.0 if walking else 0.0
         return {"sim": {}, "results": {"x": {"1.00": {"success_rate": sr, "mxd": 0.5,
                                                      "falls": 0, "episodes": 1}}}}
@@ -200,6 +215,8 @@ def test_table1_runs_once_it_walks(monkeypatch, walking, full, table1):
     # the milestone's three settings once more with the legs colliding, and only those
     colliding = [n for n, on in zip(out, legs, strict=True) if on]
     assert colliding == ["narrow_legs", "narrow_30_legs", "realworld_legs"]
+    assert [n for n, on in zip(out, gaps, strict=True) if on] == ["narrow", "narrow_30",
+                                                                  "realworld"]
     assert ran[7:10] == ran[4:7]  # the same terrains and track
     if table1:
         assert ran[-1] == (("flat", "slope", "stairs"), 10.0, None)

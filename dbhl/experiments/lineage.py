@@ -17,6 +17,9 @@ time:
     narrow       the paper's sim-to-sim, flat 0.35 m with the paper's pushes
     narrow_30    the paper's sim-to-sim, flat 0.30 m with the paper's pushes
     realworld    the real-world track (paper Fig. 8's course)
+                 (these three also measure the legs' gap: how much of the walking needs the
+                 legs to pass through each other, docs/eval.md --leg-gap)
+    *_legs       the same three with the legs colliding
     table1       the nine Table I settings       } once the "walks" milestone is
     table1_10ms  the same with latency and noise } reached, or with `full=True`
 
@@ -62,15 +65,17 @@ def suite(episodes: int | None = None, *, full: bool = False
         "walk_10ms": (replace(walk, latency_ms=10.0, start_noise=0.02), None),
         "stand": (EvalConfig(terrains=("planar",), widths=(1.0,), sim="train", push=NO_PUSH,
                              speed=0.0, duration_s=25.0, episodes=ep(10)), None),
-        "narrow": (EvalConfig(terrains=("flat",), widths=(0.35,), episodes=ep(100)), None),
-        "narrow_30": (EvalConfig(terrains=("flat",), widths=(0.30,), episodes=ep(100)), None),
-        "realworld": (EvalConfig(episodes=ep(20)), "realworld"),
+        "narrow": (EvalConfig(terrains=("flat",), widths=(0.35,), episodes=ep(100),
+                              leg_gap=True), None),
+        "narrow_30": (EvalConfig(terrains=("flat",), widths=(0.30,), episodes=ep(100),
+                                 leg_gap=True), None),
+        "realworld": (EvalConfig(episodes=ep(20), leg_gap=True), "realworld"),
     }
     # the milestone's settings again with the legs colliding: whether its walking needs the
     # soles to pass through each other (docs/eval.md, --leg-collision)
     for name in NARROW_BARS:
         cfg, track = out[name]
-        out[f"{name}{LEGS}"] = (replace(cfg, leg_collision=True), track)
+        out[f"{name}{LEGS}"] = (replace(cfg, leg_collision=True, leg_gap=False), track)
     if full:
         out["table1"] = (EvalConfig(episodes=ep(100)), None)
         out["table1_10ms"] = (EvalConfig(episodes=ep(100), latency_ms=10.0, start_noise=0.02),
@@ -99,10 +104,11 @@ def evaluate_suite(policy_dir: str | os.PathLike, episodes: int | None = None, *
 
 def setting_metrics(report: dict) -> dict[str, dict[str, Any]]:
     """`terrain_width` -> success rate, MXD, falls, what ended them and episodes of an
-    evaluation report, and a pushed setting's push_falls (which pushes its falls followed,
-    dbhl.eval.push_falls)."""
+    evaluation report, a pushed setting's push_falls (which pushes its falls followed,
+    dbhl.eval.push_falls) and the legs' gap where it was measured."""
     return {f"{terrain}_{width}": {k: m[k] for k in ("success_rate", "mxd", "falls",
-                                                     "fall_causes", "episodes", "push_falls")
+                                                     "fall_causes", "episodes", "push_falls",
+                                                     "leg_gap")
                                    if k in m}
             for terrain, by_width in report["results"].items() for width, m in by_width.items()}
 
@@ -289,6 +295,9 @@ def _cell(entry: dict[str, Any] | None, falls: bool = False) -> str:
     out += " (MXD " + " / ".join(f"{m['mxd']:.2f}" for m in ms) + " m"
     if falls:
         out += ", " + " / ".join(f"{m.get('falls')}/{m.get('episodes')}" for m in ms) + " falls"
+    if all("leg_gap" in m for m in ms):
+        out += "; legs overlapping in " + " / ".join(
+            f"{100 * m['leg_gap']['overlap_step_share']:.0f} %" for m in ms) + " of the steps"
     return out + ")"
 
 
