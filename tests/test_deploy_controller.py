@@ -189,6 +189,38 @@ def test_one_bad_reading_sends_damping_with_its_reason_and_never_a_nan(bad):
     assert ctl.phase is Phase.DAMPING
 
 
+def test_a_velocity_spike_needs_two_readings_and_a_stale_one_counts_once():
+    """Beyond twice the motor's velocity limit (the left ankle pitch: 9 rad/s) in one reading is
+    a touchdown's spike, not a fault; in two consecutive fresh readings it is. A reading that
+    did not change (the same tick) is not counted again, a normal one in between starts over,
+    and beyond five times the limit one reading is enough."""
+    policy = OnnxPolicy(SHIPPED)
+    ankle = policy.motor_names.index("left_ankle_pitch_joint")
+    ctl = Controller(policy, DeployConfig(command=(0.3, 0.0, 0.0)))
+    t = _to_policy_phase(ctl, policy.default)
+
+    def reading(tick, dq):
+        st = _state(tick, policy.default)
+        st.motor_state[ankle].dq = dq
+        return st
+
+    spike = reading(5, 20.0)  # 2.2 x 9 rad/s
+    ctl.cycle(spike, t + DT)
+    ctl.cycle(spike, t + 2 * DT)  # the same reading again (stale): not a second one
+    assert ctl.phase is Phase.POLICY
+    ctl.cycle(reading(6, 3.0), t + 3 * DT)  # normal: the count starts over
+    ctl.cycle(reading(7, -20.0), t + 4 * DT)
+    assert ctl.phase is Phase.POLICY
+    ctl.cycle(reading(8, 19.0), t + 5 * DT)
+    assert ctl.phase is Phase.DAMPING and ctl.damping_reason == "bad_state"
+    assert "left_ankle_pitch_joint" in ctl.fault and "2 consecutive readings" in ctl.fault
+
+    ctl = Controller(policy, DeployConfig(command=(0.3, 0.0, 0.0)))
+    t = _to_policy_phase(ctl, policy.default)
+    ctl.cycle(reading(5, 46.0), t + DT)  # 5.1 x 9 rad/s: no joint of this robot
+    assert ctl.phase is Phase.DAMPING and "46 rad/s" in ctl.fault
+
+
 def test_a_bad_reading_before_the_move_is_refused_too():
     policy = OnnxPolicy(SHIPPED)
     ctl = Controller(policy)

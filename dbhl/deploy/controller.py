@@ -20,9 +20,14 @@ default angle, velocity commands clipped to the contract's ranges.
 Readings are checked every cycle in move, hold and policy (and when start begins the move):
 a non-finite value, an IMU quaternion whose norm is off 1 by more than QUAT_NORM_TOL, a
 gyroscope rate beyond MAX_GYRO, a joint velocity beyond DQ_LIMIT_FACTOR times the motor's
-velocity limit or an angle more than Q_RANGE_TOL outside the joint's range -> damping, reason
-"bad_state" and the reading in `fault`. A command with a non-finite field is never returned:
-damping instead, reason "bad_command".
+velocity limit in DQ_FAULT_READINGS consecutive fresh readings (or beyond DQ_IMPOSSIBLE_FACTOR
+times it in one) or an angle more than Q_RANGE_TOL outside the joint's range -> damping, reason
+"bad_state" and the reading in `fault`. The velocity needs two readings because a touchdown
+spikes the ankles for a few milliseconds: in its first steps from standing at 0.5 m/s the
+shipped policy's left ankle pitch passes twice its 9 rad/s for up to 8 ms (4 physics steps)
+right after the foot lands, in 6 of 8 simulated walks (docs/deploy.md), which one 50 Hz reading
+catches now and then; a joint that runs away stays fast for longer.
+A command with a non-finite field is never returned: damping instead, reason "bad_command".
 
 The former shipped policy (`dbhl-cpu`) presses its ankles toward their pitch limits (targets
 past the range in ~40 % of its cycles; the joint itself stays ~0.45 rad inside), as training
@@ -61,7 +66,9 @@ MAX_RANGE_MARGIN = 0.5  # rad: the widest margin allowed
 # Readings beyond these are no robot's: the controller goes to damping (docs/deploy.md)
 QUAT_NORM_TOL = 0.05  # | |quaternion| - 1 |
 MAX_GYRO = 30.0  # rad/s per axis (~1700 deg/s; IMUs saturate at 2000 deg/s = 34.9 rad/s)
-DQ_LIMIT_FACTOR = 2.0  # |dq| beyond twice the motor's velocity limit
+DQ_LIMIT_FACTOR = 2.0  # |dq| beyond twice the motor's velocity limit ...
+DQ_FAULT_READINGS = 2  # ... in this many consecutive fresh readings
+DQ_IMPOSSIBLE_FACTOR = 5.0  # or beyond five times it in a single one
 Q_RANGE_TOL = 0.25  # rad: an angle this far outside the joint's range
 
 
@@ -124,8 +131,10 @@ class Controller:
         self.range_hi = np.array([figs.joint(j).range[1] for j in policy.motor_names])
         self.lo = self.range_lo - cfg.range_margin
         self.hi = self.range_hi + cfg.range_margin
-        self.dq_max = DQ_LIMIT_FACTOR * np.array([figs.joint(j).velocity_limit
-                                                  for j in policy.motor_names])
+        velocity_limit = np.array([figs.joint(j).velocity_limit for j in policy.motor_names])
+        self.dq_max = DQ_LIMIT_FACTOR * velocity_limit
+        self.dq_impossible = DQ_IMPOSSIBLE_FACTOR * velocity_limit
+        self.dq_over = np.zeros(self.n, dtype=int)  # consecutive fresh readings beyond dq_max
         self.cmd_lo, self.cmd_hi = command_limits(policy.contract)
         self.notices: list[str] = self._command_notices()  # said once, at start
         self.fixed_command = None if cfg.command is None else np.clip(
@@ -160,7 +169,7 @@ class Controller:
             self._enter(Phase.ZERO_TORQUE, now)
         active = self.phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY) or (
             self.phase is Phase.ZERO_TORQUE and "start" in buttons)
-        fault = self.reading_fault(s) if active else None
+        fault = self.reading_fault(s, fresh) if active else None
         if fault is not None:
             self._enter(Phase.DAMPING, now, "bad_state", fault)
         elif stale and self.phase in (Phase.MOVE, Phase.HOLD, Phase.POLICY):
@@ -192,8 +201,10 @@ class Controller:
             self.damping_reason, self.fault = reason, fault
 
     # ------------------------------------------------------------------ checks
-    def reading_fault(self, s: LowState) -> str | None:
-        """What is impossible in this LowState (one line), or None when it is plausible."""
+    def reading_fault(self, s: LowState, fresh: bool = True) -> str | None:
+        """What is impossible in this LowState (one line), or None when it is plausible.
+        `fresh`: a new reading, which counts toward the velocity's consecutive readings (a
+        stale one is checked again but not counted twice)."""
         quat, gyro = tuple(s.quaternion), tuple(s.gyroscope)  # plain floats: cheaper here
         if not all(math.isfinite(v) for v in quat):
             return f"IMU quaternion {_vec(quat)} is not finite"
@@ -207,14 +218,23 @@ class Controller:
         q, dq = np.array([(m.q, m.dq) for m in s.motor_state[:self.n]], dtype=np.float64).T
         with np.errstate(invalid="ignore"):
             bad_q = ~((q >= self.range_lo - Q_RANGE_TOL) & (q <= self.range_hi + Q_RANGE_TOL))
-            bad_dq = ~(np.abs(dq) <= self.dq_max)  # NaN compares False: bad
+            over = np.abs(dq) > self.dq_max
+            impossible = ~(np.abs(dq) <= self.dq_impossible)  # NaN compares False: bad
+        if fresh:
+            self.dq_over = np.where(over, self.dq_over + 1, 0)
+        bad_dq = impossible | (self.dq_over >= DQ_FAULT_READINGS)
         if bad_q.any():
             i = int(np.flatnonzero(bad_q)[0])
             return (f"{names[i]} angle {q[i]:.4g} rad; allowed: its range "
                     f"[{self.range_lo[i]:g}, {self.range_hi[i]:g}] +- {Q_RANGE_TOL:g}")
         if bad_dq.any():
             i = int(np.flatnonzero(bad_dq)[0])
-            return f"{names[i]} velocity {dq[i]:.4g} rad/s; allowed: |dq| <= {self.dq_max[i]:g}"
+            if impossible[i]:
+                return (f"{names[i]} velocity {dq[i]:.4g} rad/s; allowed: |dq| <= "
+                        f"{self.dq_impossible[i]:g}")
+            return (f"{names[i]} velocity {dq[i]:.4g} rad/s, beyond {self.dq_max[i]:g} in "
+                    f"{int(self.dq_over[i])} consecutive readings; allowed: fewer than "
+                    f"{DQ_FAULT_READINGS}")
         if self.fixed_command is None:
             sticks = parse_remote(s.wireless_remote)
             values = (sticks.lx, sticks.ly, sticks.rx)
