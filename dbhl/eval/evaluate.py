@@ -11,7 +11,7 @@ import numpy as np
 
 from dbhl.eval.metrics import leg_gap_summary, summarize
 from dbhl.eval.push_falls import push_falls, push_falls_table
-from dbhl.eval.report import plot_against_width, table1, width_key
+from dbhl.eval.report import leg_gap_table, plot_against_width, table1, width_key
 from dbhl.eval.rollout import SimToSim, random_pushes, single_push
 from dbhl.eval.settings import EvalConfig, PushConfig, SimSettings, latency_steps, sim_settings
 from dbhl.files import save_figure, write_json
@@ -108,26 +108,13 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
         f"{next(iter(pushed.values()))['window_s']:g} s of a push and before the next one): "
         "falls so followed / all falls, and per size of the push's lateral component the "
         "falls that followed / the pushes.\n\n" + push_falls_table(pushed))
-    footer += _leg_gap_table(report["results"])
+    footer += leg_gap_table(report["results"])
     (out / "table1.md").write_text(header + table1(report["results"],
                                                    {name: report["results"]}) + footer + "\n")
     paths["table"] = out / "table1.md"
     paths["plot"] = plot_against_width(report["results"], out / "width.png",
                                        {name: report["results"]})
     return paths
-
-
-def _leg_gap_table(results: dict) -> str:
-    rows = [f"| {t} {w} | {g['overlap_step_share']:.2f} | {g['episodes_overlapping']} / "
-            f"{m['episodes']} | {1000 * g['median_deepest_overlap_m']:.1f} / "
-            f"{1000 * g['deepest_overlap_m']:.1f} |"
-            for t, by_width in results.items() for w, m in by_width.items()
-            if (g := m.get("leg_gap")) is not None]
-    if not rows:
-        return ""
-    return ("\n\nThe legs' collision shapes overlapping (MuJoCo's distance sensors, upright "
-            "control steps only):\n\n| setting | share of steps | episodes | deepest overlap, "
-            "median / max (mm) |\n|---|---|---|---|\n" + "\n".join(rows))
 
 
 def push_test(policy_paths: list[str], out_dir: str | os.PathLike, *, width: float = 0.30,

@@ -46,6 +46,21 @@ def table1(results: Mapping[str, Mapping], methods: Mapping[str, Mapping] | None
     return "\n".join(rows)
 
 
+def leg_gap_table(results: Mapping[str, Mapping]) -> str:
+    """The settings measured with the legs' gap (`leg_gap` in their metrics) as a markdown
+    table after a blank line; "" when none was."""
+    rows = [f"| {t} {w} | {g['overlap_step_share']:.2f} | {g['episodes_overlapping']} / "
+            f"{m['episodes']} | {1000 * g['median_deepest_overlap_m']:.1f} / "
+            f"{1000 * g['deepest_overlap_m']:.1f} |"
+            for t, by_width in results.items() for w, m in by_width.items()
+            if (g := m.get("leg_gap")) is not None]
+    if not rows:
+        return ""
+    return ("\n\nThe legs' collision shapes overlapping (MuJoCo's distance sensors, upright "
+            "control steps only):\n\n| setting | share of steps | episodes | deepest overlap, "
+            "median / max (mm) |\n|---|---|---|---|\n" + "\n".join(rows))
+
+
 def plot_against_width(results: Mapping[str, Mapping], path: str | Path,
                        methods: Mapping[str, Mapping] | None = None) -> Path:
     """Success rate and MXD against width, one column of panels per terrain."""
