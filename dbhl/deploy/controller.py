@@ -201,10 +201,11 @@ class Controller:
             self.damping_reason, self.fault = reason, fault
 
     # ------------------------------------------------------------------ checks
-    def reading_fault(self, s: LowState, fresh: bool = True) -> str | None:
+    def reading_fault(self, s: LowState, fresh: bool) -> str | None:
         """What is impossible in this LowState (one line), or None when it is plausible.
         `fresh`: a new reading, which counts toward the velocity's consecutive readings (a
-        stale one is checked again but not counted twice)."""
+        stale one is checked again but not counted twice); the count is the controller's
+        state, so every call with fresh=True is one reading more."""
         quat, gyro = tuple(s.quaternion), tuple(s.gyroscope)  # plain floats: cheaper here
         if not all(math.isfinite(v) for v in quat):
             return f"IMU quaternion {_vec(quat)} is not finite"
