@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import mujoco
+import numpy as np
 import pytest
 import torch
 from conftest import feet_collide
 
 from dbhl.errors import DbhlError
+from dbhl.robot.build import ROOT, SOLE_SITES
 from dbhl.task import rewards
 from dbhl.task.config import DEFAULT_WEIGHTS
 from dbhl.task.env import DbhlEnv
@@ -43,10 +46,10 @@ def test_every_default_reward_term_has_a_weight_and_a_function():
     assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
     assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
     # Table III: 3 task + 8 gait + 9 regularization, all on; + alive (off) and termination
-    # + stand_still and path_offset (not in the paper, off)
-    assert len(DEFAULT_WEIGHTS) == 24
+    # + stand_still, path_offset and capture_point (not in the paper, off)
+    assert len(DEFAULT_WEIGHTS) == 25
     assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["stand_still", "path_offset",
-                                                                  "alive"]
+                                                                  "capture_point", "alive"]
     assert DEFAULT_WEIGHTS["termination"] < 0
 
 
@@ -92,6 +95,52 @@ def test_path_offset_is_measured_from_the_path_centreline_the_terrain_has():
     torch.testing.assert_close(offset, shift.abs(), atol=1e-5, rtol=0)
     edge = env.queries.edge_distance(s.base_pos[:, :2])
     torch.testing.assert_close(edge + offset, torch.full((3,), 0.175), atol=1e-4, rtol=0)
+
+
+def test_capture_point_term_against_the_pendulum_by_hand():
+    """The robot translated sideways at v on the 0.35 m path (centreline y = 0): MuJoCo's own
+    whole-body CoM, its height above the lower sole h, and the linear inverted pendulum by hand,
+    y_cp = y_com + v sqrt(h / g), then the 0.175 m half width and the 0.05 m margin."""
+    env = DbhlEnv(make_task_config("dbhl", num_envs=4, track="flat_0.35"))
+    q = env.sim.qpos.clone()
+    q[:, 0] += 1.5  # onto the path
+    v = torch.tensor([0.0, 0.3, -0.6, 2.0])
+    qd = torch.zeros(4, env.model.nv)
+    qd[:, 1] = v  # the free joint's world-frame linear velocity: every body moves at v
+    env.sim.reset(torch.arange(4), q, qd)
+    s = env.reader.read(env.sim)
+    term = rewards.capture_point(env._reward_context(s))
+
+    m, d = env.model, mujoco.MjData(env.model)
+    g = -float(m.opt.gravity[2])
+    expected = []
+    for i in range(4):
+        d.qpos[:], d.qvel[:] = q[i].double().numpy(), qd[i].double().numpy()
+        mujoco.mj_forward(m, d)
+        com = d.body(ROOT).subtree_com
+        h = com[2] - min(d.site(name).xpos[2] for name in SOLE_SITES.values())
+        y_cp = com[1] + float(v[i]) * np.sqrt(h / g)
+        expected.append(min(max(0.05 - (0.175 - abs(y_cp)), 0.0), 0.3))
+    expected = torch.tensor(expected, dtype=term.dtype)
+    assert expected[0] == 0 and expected[1] == 0  # inside the margin: no penalty
+    assert 0 < expected[2] < 0.3 and expected[3] == 0.3  # past it; clipped
+    torch.testing.assert_close(term, expected, atol=2e-3, rtol=0)
+
+
+def test_capture_point_term_is_zero_on_planar_tiles(env):
+    env._reset(torch.arange(N))  # every world at its spawn, on its start platform
+    q = env.sim.qpos.clone()
+    qd = torch.zeros(N, env.model.nv)
+    qd[:, 1] = 3.2  # a capture point ~0.97 m to the side, inside the 2 m tile: past the start
+    # platform of a path tile, and within the margin of a planar tile's own outline
+    env.sim.reset(torch.arange(N), q, qd)
+    s = env.reader.read(env.sim)
+    term = rewards.capture_point(env._reward_context(s))
+    planar = torch.as_tensor(env.terrain.kinds[env.env_levels, env.env_cols] == "planar")
+    assert planar.any() and (~planar).any()
+    cp = s.com[:, :2] + s.com_vel[:, :2] * (0.9 / 9.81) ** 0.5
+    assert (env.queries.edge_distance(cp)[planar] < 0.05).all()
+    assert (term[planar] == 0).all() and (term[~planar] > 0).all()
 
 
 def test_path_offset_is_zero_on_planar_tiles(env):

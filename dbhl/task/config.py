@@ -132,6 +132,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "base_height": -10.0,
     "feet_edge_distance": -20.0,
     "path_offset": 0.0,  # not in Table III; off by default (rewards.path_offset)
+    "capture_point": 0.0,  # not in Table III; off by default (rewards.capture_point)
     # regularization
     "angular_momentum": 0.25,
     "orientation": -1.0,
@@ -170,6 +171,7 @@ class RewardConfig:
     # (one ahead of the other, not crossed) go free: the stance a catch on a narrow path ends in
     feet_inline_gap: float | None = None
     edge_margin: float = 0.06  # m from a sole centre to the walkway edge before a penalty
+    capture_margin: float = 0.05  # m from the capture point to the walkway edge (capture_point)
     soft_joint_limit: float = 0.9  # fraction of the joint range
     low_speed_fraction: float = 0.5  # |v_x| below this fraction of the command is "low"
     moving_command: float = 0.1  # m/s: below it the robot is asked to stand
@@ -179,6 +181,7 @@ class RewardConfig:
         for name in ("tracking_sigma", "zmp_scale", "angular_momentum_scale"):
             check_range(f"rewards.{name}", getattr(self, name), 0.0, 1e6, low_open=True)
         check_choice("rewards.air_time_mode", self.air_time_mode, AIR_TIME_MODES)
+        check_range("rewards.capture_margin", self.capture_margin, -1.0, 1.0)
         if self.feet_inline_gap is not None:
             check_range("rewards.feet_inline_gap", self.feet_inline_gap, 0.0, 2.0)
 

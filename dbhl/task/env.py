@@ -28,12 +28,17 @@ from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
 from dbhl.task.curriculum import TrainingCurriculum, lerp_pair
 from dbhl.task.math import wrap_angle
+from dbhl.task.momentum import capture_point
 from dbhl.task.observations import height_scan_coords, height_scan_points
 from dbhl.task.observe import make_observations
 from dbhl.task.randomization import Randomizer
 from dbhl.task.rewards import REWARD_TERMS, RewardContext
 from dbhl.task.state import RobotState, StateReader
 from dbhl.terrain import TerrainQueries, make_grid, make_track
+
+# The capture point's edge distance (m) on planar tiles, which have no edge to keep inside:
+# far past any margin, so rewards.capture_point is 0 there.
+CAPTURE_EDGE_PLANAR = 10.0
 
 
 @dataclass
@@ -45,6 +50,7 @@ class TerrainProbe:
     sole_ground: torch.Tensor  # (N, 2) surface under each sole centre
     sole_ref: torch.Tensor  # (N, 2) walkway top on the centreline at each sole's x
     sole_edge: torch.Tensor  # (N, 2) signed distance of each sole centre to the walkway edge
+    capture_edge: torch.Tensor  # (N,) signed distance of the capture point to the walkway edge
     scan: torch.Tensor  # (N, P) surface at the height-field points (base yaw frame)
 
 
@@ -294,7 +300,8 @@ class DbhlEnv(VecEnv):
             zmp_distance=self._zmp.distance, angmom_base=l_base, base_acc=base_acc,
             body_vel_yaw=vel_yaw, episode_time=self.episode_length_buf.to(self.dtype) * self.dt,
             joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time,
-            path_offset=self._path_offset(s))
+            path_offset=self._path_offset(s),
+            capture_edge=torch.where(self._on_path(), probe.capture_edge, CAPTURE_EDGE_PLANAR))
 
     def _on_path(self, ids: torch.Tensor | slice = slice(None)) -> torch.Tensor:
         """Whether worlds `ids` stand on a path tile (not a planar one)."""
@@ -460,19 +467,23 @@ class DbhlEnv(VecEnv):
 
     def _probe_rows(self, s: RobotState, ids: torch.Tensor | None) -> TerrainProbe:
         """One terrain query for every point the step needs, as (N, P) x and y columns:
-        the soles (height and edge distance), the pelvis, the centreline under the pelvis and
-        under each sole (at the tile's centre y), then the height-scan points."""
+        the soles and the capture point (height and edge distance), the pelvis, the centreline
+        under the pelvis and under each sole (at the tile's centre y), then the height-scan
+        points."""
         rows = slice(None) if ids is None else ids
         base_pos, base_quat, sole_pos = s.base_pos[rows], s.base_quat[rows], s.sole_pos[rows]
+        capture = capture_point(s.com[rows], s.com_vel[rows], sole_pos)
         yc = self.env_origins[rows, 1:2]
         scan_x, scan_y = height_scan_coords(self.scan_points, base_pos, base_quat)
         sole_x, sole_y, base_x = sole_pos[:, :, 0], sole_pos[:, :, 1], base_pos[:, 0:1]
-        x = torch.cat([sole_x, base_x, base_x, sole_x, scan_x], dim=1)
-        y = torch.cat([sole_y, base_pos[:, 1:2], yc, yc.expand(-1, 2), scan_y], dim=1)
-        heights, sole_edge = self.queries.height_and_edge_xy(x, y, edge_cols=2)
-        return TerrainProbe(base_ground=heights[:, 2], base_ref=heights[:, 3],
-                            sole_ground=heights[:, 0:2], sole_ref=heights[:, 4:6],
-                            sole_edge=sole_edge, scan=heights[:, 6:])
+        x = torch.cat([sole_x, capture[:, 0:1], base_x, base_x, sole_x, scan_x], dim=1)
+        y = torch.cat([sole_y, capture[:, 1:2], base_pos[:, 1:2], yc, yc.expand(-1, 2), scan_y],
+                      dim=1)
+        heights, edge = self.queries.height_and_edge_xy(x, y, edge_cols=3)
+        return TerrainProbe(base_ground=heights[:, 3], base_ref=heights[:, 4],
+                            sole_ground=heights[:, 0:2], sole_ref=heights[:, 5:7],
+                            sole_edge=edge[:, 0:2], capture_edge=edge[:, 2],
+                            scan=heights[:, 7:])
 
     def contract(self) -> dict:
         """What a deployment needs to run a policy of this task, JSON-serialisable: the joints

@@ -50,3 +50,17 @@ def momentum_rate(previous: torch.Tensor, current: torch.Tensor, dt: float) -> t
 def angular_momentum_reward(l_base: torch.Tensor, scale: float = 5.0) -> torch.Tensor:
     """r_AM = exp(-|L_base| / scale), Eq. (8)."""
     return torch.exp(-torch.linalg.vector_norm(l_base, dim=-1) / scale)
+
+
+# Lowest CoM height (m) the capture point is computed for: below it the robot has fallen and
+# sqrt(h / g) would shrink the point onto the CoM, where it says nothing.
+CAPTURE_MIN_HEIGHT = 0.3
+
+
+def capture_point(p_com: torch.Tensor, v_com: torch.Tensor, sole_pos: torch.Tensor,
+                  gravity: float = 9.81) -> torch.Tensor:
+    """(N, 2) instantaneous capture point of the linear inverted pendulum, p_com + v_com / ω
+    with ω = sqrt(g / h): where a foot must land for the CoM to come to rest over it. h is the
+    CoM's height above the lower sole (N, 2, 3 sole positions), the pendulum's pivot height."""
+    h = (p_com[:, 2] - sole_pos[:, :, 2].min(dim=1).values).clamp(min=CAPTURE_MIN_HEIGHT)
+    return p_com[:, :2] + v_com[:, :2] * torch.sqrt(h / gravity)[:, None]

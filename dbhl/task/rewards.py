@@ -45,6 +45,7 @@ class RewardContext:
     contact_time: torch.Tensor | None = None  # (N, 2) s since each foot touched down (0 off it)
     terminated: torch.Tensor | None = None  # (N,) bool, the episode ends here (not a time-out)
     path_offset: torch.Tensor | None = None  # (N,) m of pelvis off the path's centreline (0 planar)
+    capture_edge: torch.Tensor | None = None  # (N,) capture point's signed edge distance (m)
 
 
 def _moving(ctx: RewardContext) -> torch.Tensor:
@@ -151,6 +152,15 @@ def path_offset(ctx: RewardContext) -> torch.Tensor:
     return ctx.path_offset
 
 
+def capture_point(ctx: RewardContext) -> torch.Tensor:
+    """How far the capture point (momentum.capture_point: where a step must land for the CoM to
+    stop over it) is inside the walkway's edge margin (m), past the edge too, clipped at 0.3 m;
+    0 on planar tiles. Not in Table III: on a narrow path a sideways kick is caught only by a
+    step the path has room for, and the termination for a foot off the path comes a step too
+    late to say which kicks the robot must slow before its catch runs out of path."""
+    return torch.clamp(ctx.cfg.capture_margin - ctx.capture_edge, min=0.0, max=0.3)
+
+
 # ---- regularization ----
 
 def angular_momentum(ctx: RewardContext) -> torch.Tensor:
@@ -216,11 +226,11 @@ REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn for fn in (
         lin_vel_tracking, ang_vel_tracking, low_speed, stand_still,
         zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
-        base_height, feet_edge_distance, path_offset,
+        base_height, feet_edge_distance, path_offset, capture_point,
         angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
         torque, joint_velocity, joint_position_limit, collision, alive, termination,
     )
 }
-# paper Table III (20 terms) + stand_still, path_offset, alive and termination, in the value
-# heads' order
+# paper Table III (20 terms) + stand_still, path_offset, capture_point, alive and termination,
+# in the value heads' order
 DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)
