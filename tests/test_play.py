@@ -86,6 +86,20 @@ def test_play_leg_collision_reaches_the_played_model(on, monkeypatch):
     assert feet_collide(m) == on
 
 
+@pytest.mark.parametrize("on", [False, True])
+def test_play_nominal_turns_the_pushes_and_randomization_off(on, monkeypatch):
+    seen = {}
+    monkeypatch.setattr("dbhl.viz.play.run_play", lambda cfg: seen.setdefault("cfg", cfg))
+    monkeypatch.setattr("dbhl.viz.play.summary", lambda result: "")
+    assert main(["play", "--video", "x.mp4", *(["--nominal"] if on else [])]) == 0
+    env = build_env(replace(seen["cfg"], track="flat_0.35"))
+    r = env.cfg.randomization
+    assert r.push.enabled != on and r.link_mass.enabled != on and r.action_delay.enabled != on
+    env.randomizer.step_pushes(60.0)  # a minute of pushes at once: every world is due
+    kicked = bool(env.randomizer.pushes.last_push.abs().sum() > 0)
+    assert kicked != on
+
+
 def _model_scene(model: mujoco.MjModel, data: mujoco.MjData, extra: int) -> mujoco.MjvScene:
     """The model's geoms in a scene with room for `extra` more (no GL needed)."""
     scene = mujoco.MjvScene(model, maxgeom=model.ngeom + extra)

@@ -108,6 +108,6 @@ def play(args: argparse.Namespace) -> int:
     cfg = PlayConfig(task=args.task, policy=args.policy, video=args.video, track=args.track,
                      seconds=args.seconds, worlds=args.worlds, seed=args.seed,
                      width=args.width, height=args.height, speed=args.speed,
-                     leg_collision=args.leg_collision)
+                     leg_collision=args.leg_collision, nominal=args.nominal)
     print(summary(run_play(cfg)))
     return 0

@@ -177,11 +177,12 @@ def _video(policy: str, out: Path, speed: float) -> list[str]:
     path = out / "realworld.mp4"
     try:
         res = run_play(PlayConfig(policy=policy, track="realworld", video=str(path),
-                                  seconds=12.0, speed=speed))
+                                  seconds=12.0, speed=speed, nominal=True))
     except Error as err:  # no offscreen GL on this machine: the report says so
         return [f"(no video: {err})", ""]
     return [f"Video: [`realworld.mp4`](realworld.mp4) — world 0 on the real-world track at "
-            f"{speed:g} m/s in the training simulator, {res.seconds:.0f} s, walked "
+            f"{speed:g} m/s in the training simulator, nominal model (no pushes), "
+            f"{res.seconds:.0f} s, walked "
             f"{res.distance_x:+.2f} m, {res.falls} falls (ZMP overlay: p_csp green, ZMP red, "
             "ZML yellow).", ""]
 

@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--leg-collision", action="store_true",
                     help="the legs' collision shapes collide with each other, as dbhl eval "
                     "--leg-collision (default: as the task's config, where they pass)")
+    pl.add_argument("--nominal", action="store_true",
+                    help="the nominal model: no pushes and no other domain randomization, as "
+                    "dbhl eval's named tracks (default: the task's, pushes at full strength)")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--width", type=int, default=640, help="video width (px)")
     pl.add_argument("--height", type=int, default=480, help="video height (px)")

@@ -41,6 +41,9 @@ class PlayConfig:
     height: int = 480
     speed: float | None = None  # a fixed heading command (m/s); None: the task's random ones
     leg_collision: bool = False  # the legs collide with each other (RobotModelConfig)
+    # the nominal model: no pushes and no other domain randomization (Table II), as dbhl eval's
+    # named tracks; by default the task's own, which an evaluation env keeps at full strength
+    nominal: bool = False
 
 
 @dataclass
@@ -101,6 +104,7 @@ def num_steps(seconds: float, dt: float) -> int:
 # ---------------------------------------------------------------- world 0 as an MjData
 def build_env(cfg: PlayConfig):
     from dbhl.task.env import DbhlEnv
+    from dbhl.task.randomization import RandomizationConfig
     from dbhl.task.registry import make_task_config
 
     task = make_task_config(cfg.task, num_envs=cfg.worlds, track=cfg.track, seed=cfg.seed)
@@ -109,6 +113,8 @@ def build_env(cfg: PlayConfig):
                                               vy=(0.0, 0.0)))
     if cfg.leg_collision:
         task = replace(task, sim=replace(task.sim, leg_collision=True))
+    if cfg.nominal:
+        task = replace(task, randomization=RandomizationConfig.off())
     return DbhlEnv(task, training=False)
 
 
