@@ -76,23 +76,24 @@ def stepped():
     return env, model, data
 
 
-@pytest.mark.parametrize("on", [False, True])
-def test_play_leg_collision_reaches_the_played_model(on, monkeypatch):
+def _played_env(monkeypatch, *flags: str):
+    """The env `dbhl play --video x.mp4 FLAGS` would step, on the 0.35 m track (not stepped)."""
     seen = {}
     monkeypatch.setattr("dbhl.viz.play.run_play", lambda cfg: seen.setdefault("cfg", cfg))
     monkeypatch.setattr("dbhl.viz.play.summary", lambda result: "")
-    assert main(["play", "--video", "x.mp4", *(["--leg-collision"] if on else [])]) == 0
-    m = build_env(replace(seen["cfg"], track="flat_0.35")).model
+    assert main(["play", "--video", "x.mp4", *flags]) == 0
+    return build_env(replace(seen["cfg"], track="flat_0.35"))
+
+
+@pytest.mark.parametrize("on", [False, True])
+def test_play_leg_collision_reaches_the_played_model(on, monkeypatch):
+    m = _played_env(monkeypatch, *(["--leg-collision"] if on else [])).model
     assert feet_collide(m) == on
 
 
 @pytest.mark.parametrize("on", [False, True])
 def test_play_nominal_turns_the_pushes_and_randomization_off(on, monkeypatch):
-    seen = {}
-    monkeypatch.setattr("dbhl.viz.play.run_play", lambda cfg: seen.setdefault("cfg", cfg))
-    monkeypatch.setattr("dbhl.viz.play.summary", lambda result: "")
-    assert main(["play", "--video", "x.mp4", *(["--nominal"] if on else [])]) == 0
-    env = build_env(replace(seen["cfg"], track="flat_0.35"))
+    env = _played_env(monkeypatch, *(["--nominal"] if on else []))
     r = env.cfg.randomization
     assert r.push.enabled != on and r.link_mass.enabled != on and r.action_delay.enabled != on
     env.randomizer.step_pushes(60.0)  # a minute of pushes at once: every world is due
