@@ -15,6 +15,7 @@ from dbhl.robot.build import ROOT, SOLE_SITES
 from dbhl.task import rewards
 from dbhl.task.config import DEFAULT_WEIGHTS
 from dbhl.task.env import DbhlEnv
+from dbhl.task.momentum import capture_point
 from dbhl.task.registry import make_task_config, task_names
 
 N = 16
@@ -138,7 +139,7 @@ def test_capture_point_term_is_zero_on_planar_tiles(env):
     term = rewards.capture_point(env._reward_context(s))
     planar = torch.as_tensor(env.terrain.kinds[env.env_levels, env.env_cols] == "planar")
     assert planar.any() and (~planar).any()
-    cp = s.com[:, :2] + s.com_vel[:, :2] * (0.9 / 9.81) ** 0.5
+    cp = capture_point(s.com, s.com_vel, s.sole_pos)
     assert (env.queries.edge_distance(cp)[planar] < 0.05).all()
     assert (term[planar] == 0).all() and (term[~planar] > 0).all()
 

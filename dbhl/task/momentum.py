@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import torch
 
+from dbhl.task.zmp import GRAVITY
+
 
 def linear_momentum(mass: torch.Tensor, v_com: torch.Tensor) -> torch.Tensor:
     """(N, 3) P = M v_com."""
@@ -58,7 +60,7 @@ CAPTURE_MIN_HEIGHT = 0.3
 
 
 def capture_point(p_com: torch.Tensor, v_com: torch.Tensor, sole_pos: torch.Tensor,
-                  gravity: float = 9.81) -> torch.Tensor:
+                  gravity: float = GRAVITY) -> torch.Tensor:
     """(N, 2) instantaneous capture point of the linear inverted pendulum, p_com + v_com / ω
     with ω = sqrt(g / h): where a foot must land for the CoM to come to rest over it. h is the
     CoM's height above the lower sole (N, 2, 3 sole positions), the pendulum's pivot height."""
