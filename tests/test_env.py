@@ -16,6 +16,7 @@ from dbhl.task import rewards
 from dbhl.task.config import DEFAULT_WEIGHTS
 from dbhl.task.env import DbhlEnv
 from dbhl.task.momentum import capture_point
+from dbhl.task.randomization import RandomizationConfig
 from dbhl.task.registry import make_task_config, task_names
 
 N = 16
@@ -47,10 +48,10 @@ def test_every_default_reward_term_has_a_weight_and_a_function():
     assert tuple(DEFAULT_WEIGHTS) == rewards.DBHL_TERMS
     assert set(rewards.DBHL_TERMS) <= set(rewards.REWARD_TERMS)
     # Table III: 3 task + 8 gait + 9 regularization, all on; + alive (off) and termination
-    # + stand_still, path_offset and capture_point (not in the paper, off)
-    assert len(DEFAULT_WEIGHTS) == 25
-    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == ["stand_still", "path_offset",
-                                                                  "capture_point", "alive"]
+    # + stand_still, path_offset, capture_point and capture_stance (not in the paper, off)
+    assert len(DEFAULT_WEIGHTS) == 26
+    assert [k for k, w in DEFAULT_WEIGHTS.items() if w == 0] == [
+        "stand_still", "path_offset", "capture_point", "capture_stance", "alive"]
     assert DEFAULT_WEIGHTS["termination"] < 0
 
 
@@ -126,6 +127,47 @@ def test_capture_point_term_against_the_pendulum_by_hand():
     assert expected[0] == 0 and expected[1] == 0  # inside the margin: no penalty
     assert 0 < expected[2] < 0.3 and expected[3] == 0.3  # past it; clipped
     torch.testing.assert_close(term, expected, atol=2e-3, rtol=0)
+
+
+def test_capture_stance_term_against_the_pendulum_by_hand():
+    """The robot translated sideways at v, and one world turned to face +y: each standing sole's
+    sideways distance (the robot's own frame) from the pendulum's capture point by hand, from
+    MuJoCo's whole-body CoM and sole sites, beyond the 0.06 m reach, clipped at 0.3 m. The
+    nominal model: the randomized masses move the worlds' CoM by millimetres."""
+    env = DbhlEnv(replace(make_task_config("dbhl", num_envs=4, track="flat_0.35"),
+                          randomization=RandomizationConfig.off()))
+    q = env.sim.qpos.clone()
+    q[:, 0] += 1.5
+    q[3, 3:7] = torch.tensor([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # yaw +90°
+    v = torch.tensor([0.0, 0.3, 2.0, 0.0])
+    qd = torch.zeros(4, env.model.nv)
+    qd[:, 1] = v
+    env.sim.reset(torch.arange(4), q, qd)
+    s = env.reader.read(env.sim)
+    ctx = env._reward_context(s)
+    term = rewards.capture_stance(ctx)
+    contact = ctx.contact.numpy()  # the env's touch sensors (both soles in world 1 and 3)
+    assert contact[1].all() and contact[3].all()
+
+    m, d = env.model, mujoco.MjData(env.model)
+    g = -float(m.opt.gravity[2])
+    expected = []
+    for i in range(4):
+        d.qpos[:], d.qvel[:] = q[i].double().numpy(), qd[i].double().numpy()
+        mujoco.mj_forward(m, d)
+        com = d.body(ROOT).subtree_com
+        soles = [d.site(name).xpos.copy() for name in SOLE_SITES.values()]
+        h = com[2] - min(p[2] for p in soles)
+        cp = com[:2] + d.qvel[:2] * np.sqrt(h / g)
+        # sideways in the robot's frame: world y facing +x, world -x facing +y
+        side = [(p[1] - cp[1]) if i < 3 else -(p[0] - cp[0]) for p in soles]
+        expected.append(sum(min(max(abs(y) - 0.06, 0.0), 0.3) * c
+                            for y, c in zip(side, contact[i], strict=True)))
+    expected = torch.tensor(expected, dtype=term.dtype)
+    assert expected[3] > 0.02  # the standing stance is wider than 0.12 m (in world y: ~0)
+    assert expected[1] > expected[3]  # the outer sole further from a capture point off-centre
+    assert expected[2] == pytest.approx(0.3 * contact[2].sum())  # past 0.36 m: clipped
+    torch.testing.assert_close(term, expected, atol=5e-4, rtol=0)
 
 
 def test_capture_point_term_is_zero_on_planar_tiles(env):

@@ -133,6 +133,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "feet_edge_distance": -20.0,
     "path_offset": 0.0,  # not in Table III; off by default (rewards.path_offset)
     "capture_point": 0.0,  # not in Table III; off by default (rewards.capture_point)
+    "capture_stance": 0.0,  # not in Table III; off by default (rewards.capture_stance)
     # regularization
     "angular_momentum": 0.25,
     "orientation": -1.0,
@@ -172,6 +173,9 @@ class RewardConfig:
     feet_inline_gap: float | None = None
     edge_margin: float = 0.06  # m from a sole centre to the walkway edge before a penalty
     capture_margin: float = 0.05  # m from the capture point to the walkway edge (capture_point)
+    # m sideways from the capture point to a standing sole's centre before capture_stance charges
+    # it: soles 0.12 m apart about the capture point go free (the floor is 0.10 m)
+    capture_stance_reach: float = 0.06
     soft_joint_limit: float = 0.9  # fraction of the joint range
     low_speed_fraction: float = 0.5  # |v_x| below this fraction of the command is "low"
     moving_command: float = 0.1  # m/s: below it the robot is asked to stand
@@ -182,6 +186,7 @@ class RewardConfig:
             check_range(f"rewards.{name}", getattr(self, name), 0.0, 1e6, low_open=True)
         check_choice("rewards.air_time_mode", self.air_time_mode, AIR_TIME_MODES)
         check_range("rewards.capture_margin", self.capture_margin, -1.0, 1.0)
+        check_range("rewards.capture_stance_reach", self.capture_stance_reach, 0.0, 1.0)
         if self.feet_inline_gap is not None:
             check_range("rewards.feet_inline_gap", self.feet_inline_gap, 0.0, 2.0)
 

@@ -51,6 +51,7 @@ class TerrainProbe:
     sole_ref: torch.Tensor  # (N, 2) walkway top on the centreline at each sole's x
     sole_edge: torch.Tensor  # (N, 2) signed distance of each sole centre to the walkway edge
     capture_edge: torch.Tensor  # (N,) signed distance of the capture point to the walkway edge
+    capture_xy: torch.Tensor  # (N, 2) the capture point itself (world x y)
     scan: torch.Tensor  # (N, P) surface at the height-field points (base yaw frame)
 
 
@@ -301,7 +302,8 @@ class DbhlEnv(VecEnv):
             body_vel_yaw=vel_yaw, episode_time=self.episode_length_buf.to(self.dtype) * self.dt,
             joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time,
             path_offset=self._path_offset(s),
-            capture_edge=torch.where(self._on_path(), probe.capture_edge, CAPTURE_EDGE_PLANAR))
+            capture_edge=torch.where(self._on_path(), probe.capture_edge, CAPTURE_EDGE_PLANAR),
+            capture_xy=probe.capture_xy)
 
     def _on_path(self, ids: torch.Tensor | slice = slice(None)) -> torch.Tensor:
         """Whether worlds `ids` stand on a path tile (not a planar one)."""
@@ -482,7 +484,7 @@ class DbhlEnv(VecEnv):
         heights, edge = self.queries.height_and_edge_xy(x, y, edge_cols=3)
         return TerrainProbe(base_ground=heights[:, 3], base_ref=heights[:, 4],
                             sole_ground=heights[:, 0:2], sole_ref=heights[:, 5:7],
-                            sole_edge=edge[:, 0:2], capture_edge=edge[:, 2],
+                            sole_edge=edge[:, 0:2], capture_edge=edge[:, 2], capture_xy=capture,
                             scan=heights[:, 7:])
 
     def contract(self) -> dict:

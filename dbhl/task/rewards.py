@@ -46,6 +46,7 @@ class RewardContext:
     terminated: torch.Tensor | None = None  # (N,) bool, the episode ends here (not a time-out)
     path_offset: torch.Tensor | None = None  # (N,) m of pelvis off the path's centreline (0 planar)
     capture_edge: torch.Tensor | None = None  # (N,) capture point's signed edge distance (m)
+    capture_xy: torch.Tensor | None = None  # (N, 2) capture point, world x y (m)
 
 
 def _moving(ctx: RewardContext) -> torch.Tensor:
@@ -161,6 +162,19 @@ def capture_point(ctx: RewardContext) -> torch.Tensor:
     return torch.clamp(ctx.cfg.capture_margin - ctx.capture_edge, min=0.0, max=0.3)
 
 
+def capture_stance(ctx: RewardContext) -> torch.Tensor:
+    """Σ over standing soles of how far each is sideways (yaw frame) from the capture point
+    beyond rewards.capture_stance_reach (m, each clipped at 0.3). Not in Table III: a kick on a
+    narrow path is caught by a foot at the capture point, and a catch that ends on the walking
+    stance puts the outer sole that much further out, past the edge of a 0.35 m path from
+    0.3 m/s; path_offset and capture_point do not charge where the feet stand."""
+    rel = ctx.state.sole_pos[:, :, :2] - ctx.capture_xy[:, None, :]
+    yaw = ctx.state.yaw[:, None]
+    lateral = -torch.sin(yaw) * rel[..., 0] + torch.cos(yaw) * rel[..., 1]
+    wide = torch.clamp(lateral.abs() - ctx.cfg.capture_stance_reach, min=0.0, max=0.3)
+    return torch.sum(wide * ctx.contact, dim=1)
+
+
 # ---- regularization ----
 
 def angular_momentum(ctx: RewardContext) -> torch.Tensor:
@@ -226,11 +240,11 @@ REWARD_TERMS: dict[str, RewardFn] = {
     fn.__name__: fn for fn in (
         lin_vel_tracking, ang_vel_tracking, low_speed, stand_still,
         zmp, feet_air_time, feet_contact, feet_separation, feet_slippage, feet_height,
-        base_height, feet_edge_distance, path_offset, capture_point,
+        base_height, feet_edge_distance, path_offset, capture_point, capture_stance,
         angular_momentum, orientation, base_acceleration, action_smoothness, action_closeness,
         torque, joint_velocity, joint_position_limit, collision, alive, termination,
     )
 }
-# paper Table III (20 terms) + stand_still, path_offset, capture_point, alive and termination,
-# in the value heads' order
+# paper Table III (20 terms) + stand_still, path_offset, capture_point, capture_stance, alive and
+# termination, in the value heads' order
 DBHL_TERMS: tuple[str, ...] = tuple(REWARD_TERMS)
