@@ -99,6 +99,21 @@ def test_path_offset_is_measured_from_the_path_centreline_the_terrain_has():
     torch.testing.assert_close(edge + offset, torch.full((3,), 0.175), atol=1e-4, rtol=0)
 
 
+def _capture_point_by_hand(env: DbhlEnv, q: torch.Tensor, qd: torch.Tensor):
+    """Per world: the linear inverted pendulum's capture point p_com + v sqrt(h / g) (x, y) from
+    MuJoCo's own whole-body CoM and the free joint's velocity (every body translating at it),
+    h the CoM's height above the lower sole, and the sole sites' positions."""
+    m, d = env.model, mujoco.MjData(env.model)
+    g = -float(m.opt.gravity[2])
+    for qi, qdi in zip(q, qd, strict=True):
+        d.qpos[:], d.qvel[:] = qi.double().numpy(), qdi.double().numpy()
+        mujoco.mj_forward(m, d)
+        com = d.body(ROOT).subtree_com
+        soles = [d.site(name).xpos.copy() for name in SOLE_SITES.values()]
+        h = com[2] - min(p[2] for p in soles)
+        yield com[:2] + d.qvel[:2] * np.sqrt(h / g), soles
+
+
 def test_capture_point_term_against_the_pendulum_by_hand():
     """The robot translated sideways at v on the 0.35 m path (centreline y = 0): MuJoCo's own
     whole-body CoM, its height above the lower sole h, and the linear inverted pendulum by hand,
@@ -113,16 +128,8 @@ def test_capture_point_term_against_the_pendulum_by_hand():
     s = env.reader.read(env.sim)
     term = rewards.capture_point(env._reward_context(s))
 
-    m, d = env.model, mujoco.MjData(env.model)
-    g = -float(m.opt.gravity[2])
-    expected = []
-    for i in range(4):
-        d.qpos[:], d.qvel[:] = q[i].double().numpy(), qd[i].double().numpy()
-        mujoco.mj_forward(m, d)
-        com = d.body(ROOT).subtree_com
-        h = com[2] - min(d.site(name).xpos[2] for name in SOLE_SITES.values())
-        y_cp = com[1] + float(v[i]) * np.sqrt(h / g)
-        expected.append(min(max(0.05 - (0.175 - abs(y_cp)), 0.0), 0.3))
+    expected = [min(max(0.05 - (0.175 - abs(cp[1])), 0.0), 0.3)
+                for cp, _ in _capture_point_by_hand(env, q, qd)]
     expected = torch.tensor(expected, dtype=term.dtype)
     assert expected[0] == 0 and expected[1] == 0  # inside the margin: no penalty
     assert 0 < expected[2] < 0.3 and expected[3] == 0.3  # past it; clipped
@@ -149,16 +156,8 @@ def test_capture_stance_term_against_the_pendulum_by_hand():
     contact = ctx.contact.numpy()  # the env's touch sensors (both soles in world 1 and 3)
     assert contact[1].all() and contact[3].all()
 
-    m, d = env.model, mujoco.MjData(env.model)
-    g = -float(m.opt.gravity[2])
     expected = []
-    for i in range(4):
-        d.qpos[:], d.qvel[:] = q[i].double().numpy(), qd[i].double().numpy()
-        mujoco.mj_forward(m, d)
-        com = d.body(ROOT).subtree_com
-        soles = [d.site(name).xpos.copy() for name in SOLE_SITES.values()]
-        h = com[2] - min(p[2] for p in soles)
-        cp = com[:2] + d.qvel[:2] * np.sqrt(h / g)
+    for i, (cp, soles) in enumerate(_capture_point_by_hand(env, q, qd)):
         # sideways in the robot's frame: world y facing +x, world -x facing +y
         side = [(p[1] - cp[1]) if i < 3 else -(p[0] - cp[0]) for p in soles]
         expected.append(sum(min(max(abs(y) - 0.06, 0.0), 0.3) * c
