@@ -27,7 +27,7 @@ from dbhl.task import momentum
 from dbhl.task import zmp as zmp_lib
 from dbhl.task.config import TaskConfig
 from dbhl.task.curriculum import TrainingCurriculum, lerp_pair
-from dbhl.task.math import wrap_angle
+from dbhl.task.math import to_yaw_frame, wrap_angle
 from dbhl.task.momentum import capture_point
 from dbhl.task.observations import height_scan_coords, height_scan_points
 from dbhl.task.observe import make_observations
@@ -287,9 +287,8 @@ class DbhlEnv(VecEnv):
         self.prev_base_vel = s.base_lin_vel_world.clone()
         joint_acc = (s.qd - self.prev_qd) / self.dt
         self.prev_qd = s.qd.clone()
-        c, si = torch.cos(s.yaw), torch.sin(s.yaw)
         v = s.base_lin_vel_world
-        vel_yaw = torch.stack([c * v[:, 0] + si * v[:, 1], -si * v[:, 0] + c * v[:, 1], v[:, 2]], 1)
+        vel_yaw = torch.cat([to_yaw_frame(v[:, :2], s.yaw), v[:, 2:3]], dim=1)
         self.command[:, 2] = self._yaw_rate_command(s.yaw)
         return RewardContext(
             state=s, cfg=self.cfg.rewards, dt=self.dt, command=self.command,

@@ -24,5 +24,12 @@ def yaw_of(q: torch.Tensor) -> torch.Tensor:
     return torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def to_yaw_frame(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """World horizontal vectors xy (..., 2) in the heading frame of yaw (...): (forward, left)."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.stack([c * x + s * y, -s * x + c * y], dim=-1)
+
+
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + torch.pi, 2.0 * torch.pi) - torch.pi

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from dbhl.task.config import RewardConfig
+from dbhl.task.math import to_yaw_frame
 from dbhl.task.state import RobotState
 
 
@@ -112,12 +113,11 @@ def feet_contact(ctx: RewardContext) -> torch.Tensor:
 def feet_separation(ctx: RewardContext) -> torch.Tensor:
     """Lateral sole distance (yaw frame) outside [min, max]: crossing feet or a too-wide stance;
     with feet_inline_gap, feet in line (that far apart fore and aft, not crossed) go free."""
-    rel = ctx.state.sole_pos[:, 0, :2] - ctx.state.sole_pos[:, 1, :2]
-    yaw = ctx.state.yaw
-    lateral = -torch.sin(yaw) * rel[:, 0] + torch.cos(yaw) * rel[:, 1]  # left minus right
+    rel = to_yaw_frame(ctx.state.sole_pos[:, 0, :2] - ctx.state.sole_pos[:, 1, :2],
+                       ctx.state.yaw)
+    forward, lateral = rel[:, 0], rel[:, 1]  # left minus right
     low = torch.clamp(ctx.cfg.feet_min_separation - lateral, min=0.0)
     if ctx.cfg.feet_inline_gap is not None:
-        forward = torch.cos(yaw) * rel[:, 0] + torch.sin(yaw) * rel[:, 1]
         in_line = (forward.abs() >= ctx.cfg.feet_inline_gap) & (lateral >= 0.0)
         low = torch.where(in_line, 0.0, low)
     high = torch.clamp(lateral - ctx.cfg.feet_max_separation, min=0.0)
@@ -168,9 +168,8 @@ def capture_stance(ctx: RewardContext) -> torch.Tensor:
     narrow path is caught by a foot at the capture point, and a catch that ends on the walking
     stance puts the outer sole that much further out, past the edge of a 0.35 m path from
     0.3 m/s; path_offset and capture_point do not charge where the feet stand."""
-    rel = ctx.state.sole_pos[:, :, :2] - ctx.capture_xy[:, None, :]
-    yaw = ctx.state.yaw[:, None]
-    lateral = -torch.sin(yaw) * rel[..., 0] + torch.cos(yaw) * rel[..., 1]
+    lateral = to_yaw_frame(ctx.state.sole_pos[:, :, :2] - ctx.capture_xy[:, None, :],
+                           ctx.state.yaw[:, None])[..., 1]
     wide = torch.clamp(lateral.abs() - ctx.cfg.capture_stance_reach, min=0.0, max=0.3)
     return torch.sum(wide * ctx.contact, dim=1)
 
