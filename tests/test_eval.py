@@ -11,6 +11,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+import torch
 from conftest import feet_collide
 
 import dbhl
@@ -105,6 +106,27 @@ def test_leg_collision_reaches_the_eval_model(zero_policy, on):
     m = SimToSim(policy, setting_terrain("flat", 0.35, EvalConfig()), 1, timestep=sim.timestep,
                  substeps=sim.substeps, leg_collision=on).model
     assert feet_collide(m) == on
+
+
+def test_stance_is_the_soles_sideways_distance_in_the_heading_frame(zero_policy):
+    """At the home pose turned to three headings, the stance is the soles' y distance that
+    MuJoCo's own sites give at heading 0: the turn is taken out, the sign is left minus right."""
+    policy = OnnxPolicy(zero_policy)
+    sim = sim_settings("eval", policy.contract)
+    r = SimToSim(policy, setting_terrain("planar", 1.0, EvalConfig()), 3,
+                 timestep=sim.timestep, substeps=sim.substeps)
+    qpos = np.repeat(r.qpos0[None], 3, 0)
+    for i, yaw in enumerate((0.0, np.pi / 2, -3 * np.pi / 4)):
+        qpos[i, 3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    r.sim.reset(torch.arange(3), torch.as_tensor(qpos), torch.zeros(3, r.model.nv))
+    r.sim.forward()
+    d = mujoco.MjData(r.model)
+    d.qpos[:] = r.qpos0
+    mujoco.mj_kinematics(r.model, d)
+    width = d.site(SOLE_SITES["left"]).xpos[1] - d.site(SOLE_SITES["right"]).xpos[1]
+    assert 0.1 < width < 0.4
+    assert abs(r._feet("sole_pos")[1, 0, 1] - r._feet("sole_pos")[1, 1, 1]) < 1e-6  # turned
+    np.testing.assert_allclose(r._stance(), width, atol=1e-6)
 
 
 def _spy_on_leg_collision(monkeypatch, module: str) -> list[bool]:

@@ -18,6 +18,7 @@ def test_a_walker_walks_and_a_stander_stands():
     assert walker["falls"] == 0 and walker["speed"] > 0.15  # the lineage's export walks
     assert stander["speed"] is None or abs(stander["speed"]) < 0.1  # the former one does not
     assert walker["episodes"] == 2 and walker["speed_std"] >= 0
+    assert 0.1 < walker["stance_m"] < 0.4  # left sole left of the right one, hip-width apart
 
 
 def test_speed_map_cli_writes_its_table_and_plot(tmp_path, capsys):

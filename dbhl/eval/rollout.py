@@ -97,6 +97,7 @@ class EpisodeBatch:
     times: np.ndarray | None = None  # (T,) s, when traces were recorded
     zmp_distance: np.ndarray | None = None  # (T, N) m, NaN where no valid ZMP
     lateral: np.ndarray | None = None  # (T, N) pelvis y (m)
+    stance: np.ndarray | None = None  # (T, N) left minus right sole y, pelvis heading frame (m)
     forward: np.ndarray | None = None  # (T + 1, N) pelvis x (m), row 0 the start
     rear_x: np.ndarray | None = None  # (T + 1, N) the smaller of the two soles' x (m)
     tilt: np.ndarray | None = None  # (T + 1, N) pelvis tilt from the vertical (rad)
@@ -197,7 +198,7 @@ class SimToSim:
         # step k - lag - 1 is held for `split` physics steps, then that of step k - lag applies
         lag, split = divmod(self.latency_steps, self.substeps)
         pending = [ctrl.copy() for _ in range(lag + 1)]  # targets of steps k - lag - 1 .. k - 1
-        times, zmp_d, lateral = [], [], []
+        times, zmp_d, lateral, stance = [], [], [], []
         tilt0, height0 = self._upright_state()
         forward, tilts, heights, fallen = [x0.copy()], [tilt0], [height0], [fell.copy()]
         rears = [rear0.copy()]
@@ -256,6 +257,7 @@ class SimToSim:
                 times.append(t + p.control_dt)
                 zmp_d.append(np.where(fell, np.nan, self._zmp_distance()))
                 lateral.append(self._sensor("pelvis_pos")[:, 1].copy())
+                stance.append(self._stance())
                 forward.append(x_now.copy())
                 tilts.append(tilt)
                 heights.append(height)
@@ -275,7 +277,7 @@ class SimToSim:
                            fall_causes=causes, leg_gap=gap)
         if record:
             out.times, out.zmp_distance = np.array(times), np.array(zmp_d)
-            out.lateral = np.array(lateral)
+            out.lateral, out.stance = np.array(lateral), np.array(stance)
             out.forward, out.tilt = np.array(forward), np.array(tilts)
             out.rear_x = np.array(rears)
             out.height, out.fallen = np.array(heights), np.array(fallen)
@@ -317,6 +319,15 @@ class SimToSim:
     def _rear_x(self) -> np.ndarray:
         """(N,) the smaller of the two soles' x: the rear foot."""
         return self._feet("sole_pos")[..., 0].min(axis=1).astype(np.float64)
+
+    def _stance(self) -> np.ndarray:
+        """(N,) the left sole's centre minus the right's, sideways in the pelvis' heading
+        frame (m): the stance width a narrow path has to hold."""
+        r = quat_to_matrix(self._sensor("pelvis_quat"))
+        yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
+        d = self._feet("sole_pos")
+        dx, dy = d[:, 0, 0] - d[:, 1, 0], d[:, 0, 1] - d[:, 1, 1]
+        return (np.cos(yaw) * dy - np.sin(yaw) * dx).astype(np.float64)
 
     def _upright_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(N,) pelvis tilt from the vertical (rad), (N,) pelvis height above the walkway top."""

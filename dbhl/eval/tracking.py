@@ -4,7 +4,8 @@ Success rates hide how a policy follows its command: one that walks 0.3 m/s what
 and one that stands below 0.5 m/s can score alike. `speed_map` runs the deterministic policy on
 open ground at each heading command (pushes off, ±0.02 rad start noise so that episodes
 differ) and measures the pelvis' forward speed after a settling time, over the episodes still
-upright at the end.
+upright at the end, and the stance it walks on: the soles' mean sideways distance, which a
+narrow path bounds (the 0.30 m path holds soles 8.6 cm wide only up to 0.21 m apart).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ def speed_map(policy_path: str | os.PathLike, commands=DEFAULT_COMMANDS, *, epis
               duration_s: float = 20.0, settle_s: float = 5.0, sim: str = "train",
               start_noise: float = 0.02, seed: int = 0, leg_collision: bool = False
               ) -> dict[str, Any]:
-    """{"rows": [{command, speed, speed_std, falls, episodes, lateral_m}], ...conditions}."""
+    """{"rows": [{command, speed, speed_std, falls, episodes, lateral_m, stance_m}],
+    ...conditions}."""
     from dbhl.eval.evaluate import setting_terrain
 
     if not 0 <= settle_s < duration_s:
@@ -44,28 +46,31 @@ def speed_map(policy_path: str | os.PathLike, commands=DEFAULT_COMMANDS, *, epis
         out = runner.run(s.duration_s, float(v), record=True, start_noise=start_noise, rng=rng)
         k0 = int(round(settle_s / policy.control_dt))
         upright = ~out.fell  # (a rollout stops early only when every world fell)
-        speed = lateral = np.zeros(0)
+        speed = lateral = stance = np.zeros(0)
         if upright.any():
             dx = out.forward[-1] - out.forward[k0]
             speed = dx[upright] / (s.duration_s - k0 * policy.control_dt)
             lateral = np.abs(out.lateral[-1] - out.lateral[0])[upright]
+            stance = out.stance[k0:, upright].mean(0)  # (out.stance row k: after step k + 1)
         rows.append({"command": float(v),
                      "speed": float(speed.mean()) if speed.size else None,
                      "speed_std": float(speed.std()) if speed.size else None,
                      "lateral_m": float(lateral.mean()) if lateral.size else None,
+                     "stance_m": float(stance.mean()) if stance.size else None,
                      "falls": int(out.fell.sum()), "episodes": episodes})
     return {"sim": vars(s) | {"name": sim}, "settle_s": settle_s, "start_noise": start_noise,
             "seed": seed, "leg_collision": leg_collision, "rows": rows}
 
 
 def format_speed_map(result: dict[str, Any]) -> str:
-    lines = ["| command (m/s) | walked (m/s) | falls | lateral drift (m) |",
-             "|---:|---:|---:|---:|"]
+    lines = ["| command (m/s) | walked (m/s) | falls | lateral drift (m) | stance (m) |",
+             "|---:|---:|---:|---:|---:|"]
     for r in result["rows"]:
         speed = "—" if r["speed"] is None else f"{r['speed']:.2f} ± {r['speed_std']:.2f}"
         lateral = "—" if r["lateral_m"] is None else f"{r['lateral_m']:.2f}"
+        stance = "—" if r.get("stance_m") is None else f"{r['stance_m']:.3f}"  # older records
         lines.append(f"| {r['command']:.2f} | {speed} | {r['falls']}/{r['episodes']} | "
-                     f"{lateral} |")
+                     f"{lateral} | {stance} |")
     return "\n".join(lines)
 
 
