@@ -38,12 +38,13 @@ from dbhl.eval.metrics import RearFootDisplacement
 from dbhl.eval.settings import MAX_START_NOISE, latency_steps
 from dbhl.robot.build import FEET, LEG_GAP_PREFIX
 from dbhl.robot.config import RobotModelConfig
-from dbhl.runtime.frames import quat_to_matrix
+from dbhl.runtime.frames import quat_to_matrix, yaw_of_matrix
 from dbhl.runtime.gains import check_gains
 from dbhl.runtime.policy import OnnxPolicy
 from dbhl.scene import build_scene, home_qpos
 from dbhl.sim.cpu import CpuBackend
 from dbhl.task import zmp as zmp_lib
+from dbhl.task.math import to_yaw_frame
 from dbhl.terrain import TerrainQueries
 from dbhl.terrain.terrain import Terrain
 
@@ -323,11 +324,11 @@ class SimToSim:
     def _stance(self) -> np.ndarray:
         """(N,) the left sole's centre minus the right's, sideways in the pelvis' heading
         frame (m): the stance width a narrow path has to hold."""
-        r = quat_to_matrix(self._sensor("pelvis_quat"))
-        yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
-        d = self._feet("sole_pos")
-        dx, dy = d[:, 0, 0] - d[:, 1, 0], d[:, 0, 1] - d[:, 1, 1]
-        return (np.cos(yaw) * dy - np.sin(yaw) * dx).astype(np.float64)
+        yaw = yaw_of_matrix(quat_to_matrix(self._sensor("pelvis_quat")))
+        soles = self._feet("sole_pos").astype(np.float64)
+        rel = to_yaw_frame(torch.as_tensor(soles[:, 0, :2] - soles[:, 1, :2]),
+                           torch.as_tensor(yaw))
+        return rel[:, 1].numpy()
 
     def _upright_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(N,) pelvis tilt from the vertical (rad), (N,) pelvis height above the walkway top."""
