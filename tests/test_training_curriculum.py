@@ -281,3 +281,37 @@ def test_air_time_phases_are_tracked_by_the_env():
     assert ((ctx.contact_time > 0) ^ (ctx.air_time_now > 0) | (
         (ctx.contact_time == 0) & (ctx.air_time_now == 0))).all()
     assert (ctx.contact_time[ctx.contact] > 0).all()
+
+
+def test_backward_on_paths_spawns_backward_walkers_mirrored_on_the_far_platform():
+    from dbhl.task.config import CommandConfig
+
+    cmds = CommandConfig(forward_on_paths=True, backward_on_paths=True)
+    env = _env(n=128, training=False, commands=cmds)
+    ids = torch.arange(env.num_envs)
+    env.env_levels[:] = ids % env.terrain.num_rows
+    env.env_cols[:] = ids % env.terrain.num_cols
+    env.cfg = replace(env.cfg, curriculum=replace(env.cfg.curriculum, enabled=False))
+    env._reset(ids)
+    env._refresh(ids)
+    kinds = env.terrain.kinds[env.env_levels.numpy(), env.env_cols.numpy()]
+    planar = torch.as_tensor(kinds == "planar")
+    vx = env.command[:, 0]
+    back = ~planar & (vx < 0)
+    assert back.any() and (~planar & (vx > 0)).any()
+    assert (env.command[~planar, 1] == 0).all()  # still no side-stepping on a path
+    tile = env.cfg.curriculum.grid.tile
+    grid = env.origins[env.env_levels, env.env_cols]
+    start_x = grid[:, 0] - tile.spawn_local[0]  # each tile's first x
+    pelvis = torch.as_tensor(env.sim.qpos[:, :3], dtype=grid.dtype)
+    # the spawn point as far before the tile's end as the usual one is after its start
+    assert torch.allclose(pelvis[back, 0], start_x[back] + tile.tile_length -
+                          tile.spawn_local[0], atol=1e-5)
+    assert torch.allclose(pelvis[~back, 0], grid[~back, 0], atol=1e-5)
+    # the far platform is where the robot stands: its soles on the walkway top, not above a pit
+    s = env.state
+    probe = env.probe(s)
+    assert (s.sole_pos[back, :, 2] - probe.sole_ground[back]).abs().max() < 0.02
+    assert torch.allclose(env._walked(ids), torch.zeros(env.num_envs), atol=1e-4)
+    with pytest.raises(DbhlError, match="forward_on_paths"):
+        _env(n=8, commands=CommandConfig(backward_on_paths=True))

@@ -60,6 +60,11 @@ class CommandConfig:
     # robot asked to side-step on a 0.3 m path can only step off it, and those episodes move
     # the terrain curriculum down whatever the path's width (docs/task.md). False: the paper's.
     forward_on_paths: bool = False
+    # with forward_on_paths: path worlds draw v_x from the whole range (v_y stays 0), and those
+    # asked to walk backward spawn mirrored on the far platform, so they walk the path back (every
+    # path tile is symmetric in x). A kick against the walking direction is caught by a step back,
+    # which forward-only path commands never train (docs/results.md). False: v_x >= 0 on paths
+    backward_on_paths: bool = False
     # share of episodes, on every tile, whose command is exactly zero (Isaac Lab's
     # rel_standing_envs): a uniform v_x range asks a forward-only path world to stand in few
     # episodes, and a policy trained so walks on at a zero command (docs/results.md)

@@ -156,6 +156,7 @@ class DbhlEnv(VecEnv):
             self.env_levels = torch.randint(0, rows, (n,), generator=self.gen, device=device)
         self.env_origins = self.origins[self.env_levels, self.env_cols]
         self._path_tiles = torch.as_tensor(self.terrain.kinds != "planar", device=self.device)
+        self._mirror_shift = self._backward_spawn_shift(cfg)
         # extras["ended"] per ending episode (dbhl.experiments.episodes); training needs none
         self.report_ended = False
         self.home_qpos = torch.as_tensor(home_qpos(self.model, cfg.robot), **f32)
@@ -350,18 +351,24 @@ class DbhlEnv(VecEnv):
         qvel = torch.zeros(n, self.model.nv, **f32)
         ctrl = self.default_q.repeat(n, 1)
         self.randomizer.reset(ids.to(self.randomizer.device))
-        self.sim.reset(ids.cpu(), qpos.cpu(), qvel.cpu(), ctrl.cpu())
         vx, vy = self.command_ranges
         lo = torch.tensor([vx[0], vy[0]], **f32).repeat(n, 1)
         hi = torch.tensor([vx[1], vy[1]], **f32).repeat(n, 1)
-        if self.cfg.commands.forward_on_paths:
+        commands = self.cfg.commands
+        if commands.forward_on_paths:
             on_path = self._on_path(ids)
-            lo[on_path] = torch.tensor([max(vx[0], 0.0), 0.0], **f32)
+            low = vx[0] if commands.backward_on_paths else max(vx[0], 0.0)
+            lo[on_path] = torch.tensor([low, 0.0], **f32)
             hi[on_path] = torch.tensor([max(vx[1], 0.0), 0.0], **f32)
         self.command[ids, :2] = lo + (hi - lo) * torch.rand(n, 2, generator=self.gen, **f32)
-        if self.cfg.commands.stand_share > 0:
-            stand = torch.rand(n, generator=self.gen, **f32) < self.cfg.commands.stand_share
+        if commands.stand_share > 0:
+            stand = torch.rand(n, generator=self.gen, **f32) < commands.stand_share
             self.command[ids[stand], :2] = 0.0
+        if self._mirror_shift is not None:  # backward on a path: from the far platform
+            back = on_path & (self.command[ids, 0] < 0)
+            qpos[back, 0] += self._mirror_shift
+            self.env_origins[ids[back], 0] += self._mirror_shift
+        self.sim.reset(ids.cpu(), qpos.cpu(), qvel.cpu(), ctrl.cpu())
         self.command[ids, 2] = 0.0
         for buf in (self.actions, self.last_actions, self.last_last_actions, self.air_time,
                     self.contact_time, self.episode_vx, self.prev_base_vel, self.prev_qd):
@@ -370,6 +377,24 @@ class DbhlEnv(VecEnv):
         self.was_contact[ids] = True
         self.episode_length_buf[ids] = 0
         self.episode_sums[ids] = 0.0
+
+    @staticmethod
+    def _backward_spawn_shift(cfg: TaskConfig) -> float | None:
+        """m along x from a grid tile's spawn point to its mirror image on the far platform
+        (commands.backward_on_paths); None when path worlds do not walk backward."""
+        c = cfg.commands
+        if c.backward_on_paths and not c.forward_on_paths:
+            raise DbhlError("commands.backward_on_paths needs commands.forward_on_paths true "
+                            "(without it path worlds draw the whole command range anyway)")
+        if not c.backward_on_paths or cfg.track:
+            return None
+        tile = cfg.curriculum.grid.tile
+        spawn_x = tile.spawn_local[0]
+        if spawn_x > tile.end_platform_length:
+            raise DbhlError(f"commands.backward_on_paths needs the mirrored spawn on the far "
+                            f"platform: spawn {spawn_x} m into the tile > end_platform_length="
+                            f"{tile.end_platform_length}")
+        return tile.tile_length - 2.0 * spawn_x
 
     def _update_levels(self, ids: torch.Tensor) -> None:
         """legged_gym's rule: walked more than half the tile -> up; less than half of what the
