@@ -433,8 +433,11 @@ def test_evaluate_writes_json_table_and_plot(zero_policy, tmp_path):
         pf = res["flat"][w]["push_falls"]
         assert pf["falls"] == res["flat"][w]["falls"] >= pf["falls_after_a_push"]
         assert "push_falls" not in res["stairs"][w]
-        assert f"| flat {w} | {pf['falls_after_a_push']}/{pf['falls']} |" in table
-    assert "Falls after a push" in table
+        cells = [f"{b['falls_after']}/{b['pushes']}" for key in ("by_lateral", "by_forward")
+                 for b in pf[key]]  # the lateral bins, then the forward ones
+        assert f"| flat {w} | {pf['falls_after_a_push']}/{pf['falls']} | " + \
+            " | ".join(cells) + " |" in table
+    assert "Falls after a push" in table and "| Δv_x -0.60–-0.30 |" in table
     # the legs' gap in every setting, over the upright steps of its 3 episodes
     for t, by_width in res.items():
         for w, m in by_width.items():

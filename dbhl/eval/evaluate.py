@@ -106,8 +106,9 @@ def write_outputs(report: dict[str, Any], out_dir: str | os.PathLike,
     footer = "" if not pushed else (
         "\n\nFalls after a push (a fall within "
         f"{next(iter(pushed.values()))['window_s']:g} s of a push and before the next one): "
-        "falls so followed / all falls, and per size of the push's lateral component the "
-        "falls that followed / the pushes.\n\n" + push_falls_table(pushed))
+        "falls so followed / all falls, and per size of the push's lateral component and of "
+        "its forward one (negative: against the walking direction) the falls that followed / "
+        "the pushes.\n\n" + push_falls_table(pushed))
     footer += leg_gap_table(report["results"])
     (out / "table1.md").write_text(header + table1(report["results"],
                                                    {name: report["results"]}) + footer + "\n")

@@ -87,14 +87,17 @@ def _by_offset(offset: np.ndarray, strong: np.ndarray, fell: np.ndarray) -> list
 
 
 def push_falls_table(entries: dict[str, dict]) -> str:
-    """Markdown: per pushed setting, the share of the pushes of each lateral size a fall
-    followed (`entries` {setting name: push_falls(...)})."""
+    """Markdown: per pushed setting, the share of the pushes of each lateral size and of each
+    forward size (negative: against the walking direction) a fall followed (`entries` {setting
+    name: push_falls(...)})."""
     first = next(iter(entries.values()))
+    bins = [("by_lateral", "\\|Δv_y\\|"), ("by_forward", "Δv_x")]
     head = "| setting | falls after a push | " + " | ".join(
-        f"\\|Δv_y\\| {b['from']:.2f}–{b['to']:.2f}" for b in first["by_lateral"]) + " |"
-    rows = [head, "|---|---:|" + "---:|" * len(first["by_lateral"])]
+        f"{label} {b['from']:.2f}–{b['to']:.2f}" for key, label in bins for b in first[key]) + " |"
+    width = sum(len(first[key]) for key, _ in bins)
+    rows = [head, "|---|---:|" + "---:|" * width]
     for name, e in entries.items():
-        cells = [f"{b['falls_after']}/{b['pushes']}" for b in e["by_lateral"]]
+        cells = [f"{b['falls_after']}/{b['pushes']}" for key, _ in bins for b in e[key]]
         rows.append(f"| {name} | {e['falls_after_a_push']}/{e['falls']} | " +
                     " | ".join(cells) + " |")
     return "\n".join(rows)
