@@ -86,6 +86,38 @@ def test_all_rows_off_is_the_nominal_model(model):
     assert r.perturb_action(a) is a
 
 
+def test_switching_every_row_off_returns_the_nominal_model(model):
+    be, r = _randomized(model)  # the full Table II
+    r.apply_torque_rfi()
+    def differs():  # the fields not back at MuJoCo's values (written from float32 draws)
+        return {name for name in FIELDS for w in range(N) if not np.allclose(
+            getattr(be.batch.get_model(w), name), getattr(model, name), rtol=1e-6, atol=1e-7)}
+    assert {"body_mass", "geom_friction", "actuator_gainprm", "body_ipos"} <= differs()
+    assert (be.qfrc_applied != 0).any() and (r.delay > 0).any()
+    r.switch_off(["kp"])  # one row: its gains are MuJoCo's again, the masses still drawn
+    gain = np.stack([be.batch.get_model(w).actuator_gainprm for w in range(N)])
+    np.testing.assert_allclose(gain, np.broadcast_to(model.actuator_gainprm, gain.shape),
+                               rtol=1e-6)
+    assert "body_mass" in differs()
+    r.switch_off(["push", "action_delay", "kd", "friction", "link_mass", "load_mass",
+                  "com_offset", "torque_rfi", "action_noise"])
+    assert not differs()
+    delay = np.stack([be.batch.get_model(w).actuator_delay for w in range(N)])
+    np.testing.assert_array_equal(delay, np.broadcast_to(model.actuator_delay, delay.shape))
+    assert (be.qfrc_applied == 0).all()
+    torch.testing.assert_close(r.total_mass, torch.full((N,), model.body_subtreemass[1],
+                                                        dtype=torch.float32))
+    r.reset()  # a later episode draws none of them again
+    for _ in range(200):
+        assert r.step_pushes(0.02).numel() == 0
+        r.apply_torque_rfi()
+    assert not differs() and (be.qfrc_applied == 0).all()
+    a = torch.randn(N, 21, dtype=torch.float64)
+    assert r.perturb_action(a) is a
+    with pytest.raises(DbhlError, match="randomization row"):
+        r.switch_off(["gravity"])
+
+
 @pytest.mark.parametrize("make", [
     lambda: PushConfig(lin_vel_xy=(0.6, -0.6)),
     lambda: PushConfig(ang_vel=(0.8, -0.8)),

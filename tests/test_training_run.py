@@ -537,6 +537,17 @@ def test_episode_census_tabulates_why_episodes_end_at_the_runs_training_level(tm
     assert "push" in capsys.readouterr().err
     assert main(["episodes", str(tmp_path / "r"), "--push-interval", "0"]) == 2
     assert "push_interval" in capsys.readouterr().err
+    # Table II rows switched off for the census: the worlds run the nominal model, and the
+    # census names the rows; the run's rows are drawn otherwise
+    assert census["randomization_off"] == []
+    nominal = episode_census(tmp_path / "r", steps=150, randomization_off=("friction", "kp"),
+                             log=lambda *_: None)
+    assert nominal["randomization_off"] == ["friction", "kp"]
+    assert main(["episodes", str(tmp_path / "r"), "--steps", "5", "--randomization-off",
+                 "all"]) == 0
+    assert "randomization off: push, action_delay" in capsys.readouterr().out
+    assert main(["episodes", str(tmp_path / "r"), "--randomization-off", "gravity"]) == 2
+    assert "randomization row" in capsys.readouterr().err
 
 
 def test_a_fork_that_adds_a_reward_term_grows_a_value_head_and_keeps_the_others(tmp_path):

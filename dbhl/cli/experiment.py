@@ -93,6 +93,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          "--angular-push 0 switches the pushes off")
     ep.add_argument("--push-interval", type=float, default=None, metavar="S",
                     help="the mean time between pushes in s for the census (default: the run's)")
+    ep.add_argument("--randomization-off", nargs="+", default=[], metavar="ROW",
+                    help="Table II rows to switch off for the census, as the task's "
+                         "randomization config names them (e.g. push torque_rfi), or all "
+                         "(default: none, the run's randomization)")
     ep.add_argument("--json", default=None, metavar="FILE", help="also write the census here")
     ep.set_defaults(func=episodes)
 
@@ -190,13 +194,16 @@ def lineage(args: argparse.Namespace) -> int:
 def episodes(args: argparse.Namespace) -> int:
     from dbhl.experiments.episodes import episode_census, format_census
     from dbhl.files import check_writable_dir, write_json
+    from dbhl.task.randomization import ROWS
 
     if args.steps < 1:
         raise DbhlError(f"--steps {args.steps}; allowed: >= 1")
     if args.json:
         check_writable_dir(Path(args.json).parent, "the directory of --json")
+    off = ROWS if "all" in args.randomization_off else tuple(args.randomization_off)
     census = episode_census(args.run, steps=args.steps, push=args.push,
-                            angular_push=args.angular_push, push_interval=args.push_interval)
+                            angular_push=args.angular_push, push_interval=args.push_interval,
+                            randomization_off=off)
     print(format_census(census))
     if args.json:
         write_json(args.json, census)

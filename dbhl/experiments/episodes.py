@@ -13,8 +13,10 @@ little better than the noisy rollouts PPO sees.
 `push` / `angular_push` replace the run's push ranges (±value, before the training level's
 scaling, like training's) for the census only, to measure how many of the ended episodes the
 pushes account for; 0 for both switches the pushes off. `push_interval` replaces the mean time
-between pushes, so that runs trained with other intervals are compared on the same pushes. The
-run itself is not changed.
+between pushes, so that runs trained with other intervals are compared on the same pushes.
+`randomization_off` names Table II rows (dbhl.task.randomization.ROWS) to switch off for the
+census: the nominal model's values in every world, so a census per row says which of them the
+falls come from. The run itself is not changed.
 """
 
 from __future__ import annotations
@@ -37,11 +39,13 @@ VY_BINS: tuple[tuple[str, float, float], ...] = (
 
 def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
                    push: float | None = None, angular_push: float | None = None,
-                   push_interval: float | None = None, log=print) -> dict[str, Any]:
-    """{"iteration", "training_level", "terrain_level", "steps", "push", "episodes", "groups":
-    {by: [row]}} with rows {name, episodes, length_s, walked_m, up, down, <reason>: share};
-    "push" is the push row the census ran with ({enabled, interval_mean_s, lin_vel_xy, ang_vel,
-    pushes})."""
+                   push_interval: float | None = None,
+                   randomization_off: tuple[str, ...] | list[str] = (),
+                   log=print) -> dict[str, Any]:
+    """{"iteration", "training_level", "terrain_level", "steps", "push", "randomization_off",
+    "episodes", "groups": {by: [row]}} with rows {name, episodes, length_s, walked_m, up, down,
+    <reason>: share}; "push" is the push row the census ran with ({enabled, interval_mean_s,
+    lin_vel_xy, ang_vel, pushes})."""
     from dbhl.learner.run import TrainingRun
 
     check_range("steps", steps, 1, 10**7)
@@ -63,6 +67,8 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
     if push == 0 and angular_push == 0:
         changes["enabled"] = False
     pushes.cfg = replace(pushes.cfg, **changes)
+    off = list(dict.fromkeys(randomization_off))
+    env.randomizer.switch_off(off)  # before the restart: no episode draws them
     actor = run.runner.get_inference_policy(device=str(env.device))
     # s stays the run's: the census measures the policy at one training level
     env.curriculum.cfg = replace(env.curriculum.cfg, enabled=False)
@@ -96,6 +102,7 @@ def episode_census(run_or_checkpoint: str | os.PathLike, *, steps: int = 1000,
                 "pushes": int(pushes.count.sum()) - kicks_before}
     return {"iteration": run.completed_iterations, "training_level": env.curriculum.level,
             "terrain_level": env.mean_terrain_level, "steps": steps, "push": push_row,
+            "randomization_off": off,
             "episodes": len(rows),
             "groups": {k: [r for r in v if r["episodes"]] for k, v in groups.items()}}
 
@@ -139,6 +146,8 @@ def format_census(census: dict[str, Any]) -> str:
     lines[0] += (f"; pushes ±{p['lin_vel_xy'][1]:g} m/s, ±{p['ang_vel'][1]:g} rad/s every "
                  f"{p['interval_mean_s']:g} s on average ({p['pushes']} kicks)"
                  if p["enabled"] else "; pushes off")
+    if census.get("randomization_off"):
+        lines[0] += "; randomization off: " + ", ".join(census["randomization_off"])
     for by, rows in census["groups"].items():
         lines += ["", f"| {by} | " + " | ".join(cols) + " |",
                   "|---|" + "---:|" * len(cols)]

@@ -183,6 +183,10 @@ class ActionNoiseConfig:
 # What the critic sees by default: the paper's "randomized PD parameters and randomized link
 # masses" (21 + 21 + 22 = 64); with linear velocity 3, base height 1 and foot contacts 2 that is
 # the paper's 70-dim privileged vector.
+# the rows of Table II, as RandomizationConfig names them
+ROWS: tuple[str, ...] = ("push", "action_delay", "kp", "kd", "friction", "link_mass", "load_mass",
+                         "com_offset", "torque_rfi", "action_noise")
+
 DEFAULT_PRIVILEGED_TERMS = ("kp_scale", "kd_scale", "link_mass_ratio")
 PRIVILEGED_TERMS = ("kp_scale", "kd_scale", "link_mass_ratio", "load_mass", "com_offset",
                     "friction", "delay", "rfi_scale")
@@ -213,9 +217,7 @@ class RandomizationConfig:
     def off(cls) -> RandomizationConfig:
         """Every row disabled: the nominal model, no pushes, no delay, no RFI, no noise."""
         c = cls()
-        return replace(c, **{name: replace(getattr(c, name), enabled=False) for name in (
-            "push", "action_delay", "kp", "kd", "friction", "link_mass", "load_mass",
-            "com_offset", "torque_rfi", "action_noise")})
+        return replace(c, **{name: replace(getattr(c, name), enabled=False) for name in ROWS})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -582,6 +584,33 @@ class Randomizer:
             written = True
         if written:
             be.commit_model_fields(be_ids)
+
+    def switch_off(self, rows: tuple[str, ...] | list[str]) -> None:
+        """Turn the named rows (`ROWS`) off in every world now, for a what-if such as an
+        episode census: their values go back to the nominal model's, which is written to the
+        backend, and no later reset, step or action draws them again. The other rows keep
+        what they drew."""
+        for row in rows:
+            check_choice("randomization row", row, ROWS)
+        nominal = {"kp": (self.kp_scale_all, 1.0), "kd": (self.kd_scale_all, 1.0),
+                   "link_mass": (self.mass_scale, 1.0), "load_mass": (self.load_mass, 0.0),
+                   "com_offset": (self.com_offset, 0.0), "action_delay": (self.delay, 0),
+                   "torque_rfi": (self.rfi_scale, 0.0)}
+        for row in rows:
+            if row in nominal:
+                buf, value = nominal[row]
+                buf.fill_(value)
+        if "friction" in rows:
+            self.friction[:] = self._nom_friction
+        self._write_model(_as_ids(None, self.n, self.device))  # while the rows are still on
+        self.cfg = replace(self.cfg, **{row: replace(getattr(self.cfg, row), enabled=False)
+                                        for row in rows})
+        if "push" in rows:
+            self.pushes.cfg = replace(self.pushes.cfg, enabled=False)
+        if "torque_rfi" in rows:  # the last substep's injection would otherwise stay applied
+            qfrc = self.backend.qfrc_applied
+            qfrc[:, self._act_dofs.to(qfrc.device)] = 0.0
+        self._refresh_total_mass()
 
     # ---- per-step rows ----
     def step_pushes(self, dt: float) -> torch.Tensor:
