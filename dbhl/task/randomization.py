@@ -180,13 +180,13 @@ class ActionNoiseConfig:
         check_range("action_noise.sigma", self.sigma, 0.0, 10.0)
 
 
-# What the critic sees by default: the paper's "randomized PD parameters and randomized link
-# masses" (21 + 21 + 22 = 64); with linear velocity 3, base height 1 and foot contacts 2 that is
-# the paper's 70-dim privileged vector.
 # the rows of Table II, as RandomizationConfig names them
 ROWS: tuple[str, ...] = ("push", "action_delay", "kp", "kd", "friction", "link_mass", "load_mass",
                          "com_offset", "torque_rfi", "action_noise")
 
+# What the critic sees by default: the paper's "randomized PD parameters and randomized link
+# masses" (21 + 21 + 22 = 64); with linear velocity 3, base height 1 and foot contacts 2 that is
+# the paper's 70-dim privileged vector.
 DEFAULT_PRIVILEGED_TERMS = ("kp_scale", "kd_scale", "link_mass_ratio")
 PRIVILEGED_TERMS = ("kp_scale", "kd_scale", "link_mass_ratio", "load_mass", "com_offset",
                     "friction", "delay", "rfi_scale")
@@ -592,6 +592,8 @@ class Randomizer:
         what they drew."""
         for row in rows:
             check_choice("randomization row", row, ROWS)
+        if not rows:  # nothing to write: the census without --randomization-off
+            return
         nominal = {"kp": (self.kp_scale_all, 1.0), "kd": (self.kd_scale_all, 1.0),
                    "link_mass": (self.mass_scale, 1.0), "load_mass": (self.load_mass, 0.0),
                    "com_offset": (self.com_offset, 0.0), "action_delay": (self.delay, 0),
