@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
@@ -97,6 +98,44 @@ def test_the_push_ramp_scales_each_worlds_kicks_by_its_level():
         CurriculumConfig(push_scale_start=1.5)
     with pytest.raises(DbhlError, match="push_full_level"):
         CurriculumConfig(push_full_level=-1)
+
+
+def test_the_rows_ramp_moves_each_worlds_model_toward_the_nominal_by_its_level():
+    curriculum = CurriculumConfig(rows_scale_start=0.0, rows_full_level=8)
+    env = _env(n=4, curriculum=curriculum)
+    env.restore_training_level(1.0)  # s = 1: the ramp alone scales the rows
+    env.env_levels[:] = torch.tensor([0, 4, 8, 19])
+    env._reset(torch.arange(4), move_levels=False)
+    model, batch = env.model, env.sim.batch
+
+    def kp_deviation(w):  # largest |kp / MuJoCo's kp - 1| over the 27 actuators
+        return float(np.abs(batch.get_model(w).actuator_gainprm[:, 0]
+                            / model.actuator_gainprm[:, 0] - 1).max())
+
+    # level 0: every randomized field is MuJoCo's nominal model again (from float32 draws)
+    for name in ("body_mass", "body_ipos", "body_inertia", "geom_friction", "actuator_gainprm",
+                 "actuator_biasprm", "actuator_delay"):
+        np.testing.assert_allclose(getattr(batch.get_model(0), name), getattr(model, name),
+                                   rtol=1e-6, atol=1e-7, err_msg=name)
+    assert float(env.randomizer.rfi_scale[0]) == 0.0
+    # kp ~ U(0.8, 1.2): half the range at level 4, the whole of it from level 8 on
+    assert 0.05 < kp_deviation(1) <= 0.1 + 1e-6  # 27 draws: all below 0.05 has p = 2^-27
+    for w in (2, 3):
+        assert 0.1 < kp_deviation(w) <= 0.2 + 1e-6
+    friction = [float(batch.get_model(w).geom_friction[:, 0].max()) for w in range(4)]
+    assert friction[0] == pytest.approx(float(model.geom_friction[:, 0].max()))
+    assert (env.randomizer.pushes.world_scale == 1).all()  # the pushes have their own ramp
+    for env in (_env(n=4, curriculum=curriculum, training=False), _env(n=4)):
+        env.env_levels[:] = 0
+        env._reset(torch.arange(4), move_levels=False)
+        assert env.randomizer.world_scale is None  # evaluation, or no ramp: the full rows
+        assert max(
+            float(np.abs(env.sim.batch.get_model(w).actuator_gainprm[:, 0]
+                         / env.model.actuator_gainprm[:, 0] - 1).max()) for w in range(4)) > 0.1
+    with pytest.raises(DbhlError, match="rows_scale_start"):
+        CurriculumConfig(rows_scale_start=-0.1)
+    with pytest.raises(DbhlError, match="rows_full_level"):
+        CurriculumConfig(rows_full_level=-1)
 
 
 def test_level_zero_scales_penalties_randomization_and_commands():

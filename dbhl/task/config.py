@@ -105,12 +105,19 @@ class CurriculumConfig:
     # instead of holding the worlds there (docs/task.md). push_full_level 0: full on every level
     push_scale_start: float = 1.0
     push_full_level: int = 0
+    # the same ramp for every other Table II row (gains, masses, payload, CoM, friction, delay,
+    # torque RFI): each world's draws move toward the nominal model by rows_scale_start at level
+    # 0, reaching the full range at rows_full_level; 0: the full rows on every level
+    rows_scale_start: float = 1.0
+    rows_full_level: int = 0
     grid: GridConfig = field(default_factory=GridConfig)
 
     def __post_init__(self) -> None:
         check_range("curriculum.random_share", self.random_share, 0.0, 1.0)
         check_range("curriculum.push_scale_start", self.push_scale_start, 0.0, 1.0)
         check_range("curriculum.push_full_level", self.push_full_level, 0, 10**6)
+        check_range("curriculum.rows_scale_start", self.rows_scale_start, 0.0, 1.0)
+        check_range("curriculum.rows_full_level", self.rows_full_level, 0, 10**6)
 
 
 @dataclass(frozen=True)

@@ -341,7 +341,7 @@ class DbhlEnv(VecEnv):
         if move_levels and self.cfg.curriculum.enabled and self.terrain.num_rows > 1:
             self._update_levels(ids)
         self.env_origins[ids] = self.origins[self.env_levels[ids], self.env_cols[ids]]
-        self._ramp_pushes(ids)
+        self._ramp_randomization(ids)
         n = len(ids)
         f32 = {"device": self.device, "dtype": self.dtype}
         qpos = self.home_qpos.repeat(n, 1)  # standing at the origin, facing +x
@@ -418,15 +418,21 @@ class DbhlEnv(VecEnv):
                                        device=self.device)
         self.env_levels[ids] = levels.clamp(min=0)
 
-    def _ramp_pushes(self, ids: torch.Tensor) -> None:
-        """Scale the pushes of worlds `ids` by their level (`curriculum.push_full_level`);
-        an evaluation env, or a run without the ramp, pushes at full strength everywhere."""
+    def _ramp_randomization(self, ids: torch.Tensor) -> None:
+        """Scale the pushes (`curriculum.push_full_level`) and the other Table II rows
+        (`curriculum.rows_full_level`) of worlds `ids` by their level; an evaluation env, or a
+        run without the ramps, draws the full rows everywhere."""
         c = self.cfg.curriculum
-        if not (self.training and c.enabled and c.push_full_level > 0):
+        if not (self.training and c.enabled):
             return
-        ramp = (self.env_levels[ids].to(self.dtype) / c.push_full_level).clamp(max=1.0)
-        scale = c.push_scale_start + (1.0 - c.push_scale_start) * ramp
-        self.randomizer.pushes.set_world_scale(ids, scale)
+        level = self.env_levels[ids].to(self.dtype)
+        for full_level, start, target in ((c.push_full_level, c.push_scale_start,
+                                           self.randomizer.pushes),
+                                          (c.rows_full_level, c.rows_scale_start,
+                                           self.randomizer)):
+            if full_level > 0:
+                ramp = (level / full_level).clamp(max=1.0)
+                target.set_world_scale(ids, start + (1.0 - start) * ramp)
 
     def _walked(self, ids: torch.Tensor) -> torch.Tensor:
         """Horizontal distance of worlds `ids` from their spawn (the curriculum's measure)."""
@@ -467,6 +473,8 @@ class DbhlEnv(VecEnv):
         log["Curriculum/terrain_level"] = self.env_levels.float().mean()
         log["Curriculum/push_scale"] = self.randomizer.pushes.world_scale.mean() * \
             self.randomizer.pushes.strength
+        if self.randomizer.world_scale is not None:
+            log["Curriculum/rows_scale"] = self.randomizer.world_scale.mean()
         log["Episode/length_s"] = self.episode_length_buf[ids].float().mean() * self.dt
         log["Sim/unstable_worlds"] = float(unstable)
         log["Sim/unstable_total"] = float(self.unstable_total)

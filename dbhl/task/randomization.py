@@ -415,6 +415,9 @@ class Randomizer:
         self.rfi_scale = torch.zeros(n, 1, **z)  # zero while the row is off: no injection
         self.pushes = PushScheduler(backend, cfg.push, device=self.device, generator=generator)
         self.strength = 1.0
+        # each world's factor on the rows other than the pushes (the level ramp,
+        # curriculum.rows_full_level); None until set: every draw is then the configured one
+        self.world_scale: torch.Tensor | None = None
         self._refresh_total_mass()
 
     def set_strength(self, s: float) -> None:
@@ -423,6 +426,14 @@ class Randomizer:
         from the next draw (a world's next reset, the next push)."""
         check_range("randomization strength", s, 0.0, 1.0)
         self.strength = self.pushes.strength = float(s)
+
+    def set_world_scale(self, ids: torch.Tensor, scale: torch.Tensor) -> None:
+        """Scale every row but the pushes of worlds `ids` toward the nominal model by `scale`
+        (n,) in [0, 1], on top of the strength s; applies from their next reset."""
+        if self.world_scale is None:
+            self.world_scale = torch.ones(self.n, 1, device=self.device, dtype=self.dtype)
+        self.world_scale[_as_ids(ids, self.n, self.device), 0] = scale.to(self.device,
+                                                                          self.dtype)
 
     def _toward_nominal(self, lo_hi: Range, nominal: float) -> Range:
         s = self.strength
@@ -516,29 +527,37 @@ class Randomizer:
             return
         cfg, kw = self.cfg, {"generator": self.generator, "device": self.device,
                              "dtype": self.dtype}
+        w = None if self.world_scale is None else self.world_scale[ids]
+
+        def ramp(values: torch.Tensor, nominal: float) -> torch.Tensor:  # the level ramp
+            return values if w is None else nominal + w * (values - nominal)
+
         if cfg.kp.enabled:
-            self.kp_scale_all[ids] = uniform(cfg.kp.scale, (k, len(self._act)), **kw)
+            self.kp_scale_all[ids] = ramp(uniform(cfg.kp.scale, (k, len(self._act)), **kw), 1.0)
         if cfg.kd.enabled:
-            self.kd_scale_all[ids] = uniform(cfg.kd.scale, (k, len(self._act)), **kw)
+            self.kd_scale_all[ids] = ramp(uniform(cfg.kd.scale, (k, len(self._act)), **kw), 1.0)
         if cfg.link_mass.enabled:
-            self.mass_scale[ids] = uniform(cfg.link_mass.scale, (k, len(self._bodies)), **kw)
+            self.mass_scale[ids] = ramp(uniform(cfg.link_mass.scale, (k, len(self._bodies)),
+                                                **kw), 1.0)
         if cfg.load_mass.enabled:
-            self.load_mass[ids] = uniform(self._toward_nominal(cfg.load_mass.mass_kg, 0.0),
-                                          (k, 1), **kw)
+            self.load_mass[ids] = ramp(uniform(self._toward_nominal(cfg.load_mass.mass_kg, 0.0),
+                                               (k, 1), **kw), 0.0)
         if cfg.com_offset.enabled:
             c = cfg.com_offset
-            self.com_offset[ids] = torch.cat([uniform(self._toward_nominal(r, 0.0), (k, 1), **kw)
-                                              for r in (c.x, c.y, c.z)], dim=1)
+            self.com_offset[ids] = ramp(torch.cat([uniform(self._toward_nominal(r, 0.0), (k, 1),
+                                                           **kw) for r in (c.x, c.y, c.z)],
+                                                  dim=1), 0.0)
         if cfg.friction.enabled:
             nominal = float(self._nom_friction)
-            self.friction[ids] = uniform(self._toward_nominal(cfg.friction.friction, nominal),
-                                         (k, 1), **kw)
+            self.friction[ids] = ramp(uniform(self._toward_nominal(cfg.friction.friction,
+                                                                   nominal), (k, 1), **kw),
+                                      nominal)
         if cfg.action_delay.enabled:
             delay_s = uniform(tuple(v / 1e3 for v in cfg.action_delay.delay_ms), (k, 1), **kw)
-            self.delay[ids] = delay_substeps(delay_s, self.dt)
+            self.delay[ids] = delay_substeps(ramp(delay_s, 0.0), self.dt)
         if cfg.torque_rfi.enabled:
-            self.rfi_scale[ids] = self.strength * uniform(cfg.torque_rfi.episode_scale, (k, 1),
-                                                          **kw)
+            self.rfi_scale[ids] = ramp(self.strength * uniform(cfg.torque_rfi.episode_scale,
+                                                               (k, 1), **kw), 0.0)
         if cfg.push.enabled:
             self.pushes.reset(ids)
         self._write_model(ids)
