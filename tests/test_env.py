@@ -219,6 +219,32 @@ def test_stand_still_is_the_pelvis_speed_while_asked_to_stand():
     torch.testing.assert_close(term, torch.tensor([0.13, 0.0, 0.5, 0.0]), atol=1e-5, rtol=0)
 
 
+def test_stand_still_grace_frees_the_steps_after_a_push():
+    """With a 1 s grace the term is 0 in the second after a kick (PushScheduler's own clock,
+    advanced by its control steps) and the pelvis speed otherwise: before any kick, and again
+    after the second and after a new episode; with no grace it charges always."""
+    cfg = make_task_config("dbhl", num_envs=4, track="flat_0.35")
+    env = DbhlEnv(replace(cfg, rewards=replace(cfg.rewards, stand_still_grace=1.0)))
+    pushes, ids = env.randomizer.pushes, torch.arange(4)
+    pushes.time_left[:] = 1e9  # no scheduled kick: only the scripted ones below
+    pushes.push(torch.tensor([0, 1, 3]))
+    pushes.step(0.6)
+    pushes.push(torch.tensor([1]))
+    pushes.reset(torch.tensor([3]))  # a new episode forgets its kicks
+    pushes.step(0.5)  # since the last kick: 1.1 s, 0.5 s, never, never
+    v = torch.zeros(4, env.model.nv)
+    v[:, :2] = torch.tensor([[0.12, -0.05], [0.3, 0.4], [0.0, -0.2], [-0.6, 0.8]])
+    env.sim.reset(ids, env.sim.qpos.clone(), v)  # MuJoCo's free-joint velocity, world frame
+    env.command[:] = 0.0
+    term = rewards.stand_still(env._reward_context(env.reader.read(env.sim)))
+    torch.testing.assert_close(term, torch.tensor([0.13, 0.0, 0.2, 1.0]), atol=1e-5, rtol=0)
+    env.cfg = replace(env.cfg, rewards=replace(env.cfg.rewards, stand_still_grace=0.0))
+    term = rewards.stand_still(env._reward_context(env.reader.read(env.sim)))
+    torch.testing.assert_close(term, torch.tensor([0.13, 0.5, 0.2, 1.0]), atol=1e-5, rtol=0)
+    with pytest.raises(DbhlError, match="stand_still_grace"):
+        replace(cfg.rewards, stand_still_grace=-1.0)
+
+
 def test_unstable_worlds_are_reset_and_counted(env):
     env.sim.qvel[2, 0] = float("nan")
     obs, rew, dones, extras = env.step(torch.zeros(N, env.num_actions))

@@ -191,6 +191,9 @@ class RewardConfig:
     soft_joint_limit: float = 0.9  # fraction of the joint range
     low_speed_fraction: float = 0.5  # |v_x| below this fraction of the command is "low"
     moving_command: float = 0.1  # m/s: below it the robot is asked to stand
+    # s after each push during which stand_still does not charge, so that a kicked robot asked
+    # to stand may step to catch itself; 0: it charges always
+    stand_still_grace: float = 0.0
     only_positive: bool = False  # clip the summed reward at 0 (legged_gym; the URG baseline)
 
     def __post_init__(self) -> None:
@@ -199,6 +202,7 @@ class RewardConfig:
         check_choice("rewards.air_time_mode", self.air_time_mode, AIR_TIME_MODES)
         check_range("rewards.capture_margin", self.capture_margin, -1.0, 1.0)
         check_range("rewards.capture_stance_reach", self.capture_stance_reach, 0.0, 1.0)
+        check_range("rewards.stand_still_grace", self.stand_still_grace, 0.0, 1e3)
         if self.feet_inline_gap is not None:
             check_range("rewards.feet_inline_gap", self.feet_inline_gap, 0.0, 2.0)
 

@@ -303,7 +303,8 @@ class DbhlEnv(VecEnv):
             joint_acc=joint_acc, air_time_now=self.air_time, contact_time=self.contact_time,
             path_offset=self._path_offset(s),
             capture_edge=torch.where(self._on_path(), probe.capture_edge, CAPTURE_EDGE_PLANAR),
-            capture_xy=probe.capture_xy)
+            capture_xy=probe.capture_xy,
+            since_push=self.randomizer.pushes.since_push.to(self.device, self.dtype))
 
     def _on_path(self, ids: torch.Tensor | slice = slice(None)) -> torch.Tensor:
         """Whether worlds `ids` stand on a path tile (not a planar one)."""

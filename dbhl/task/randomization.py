@@ -318,6 +318,8 @@ class PushScheduler:
         self.time_left = self._draw(n)  # (N,) s until each world's next push
         self.last_push = torch.zeros(n, 6, device=self.device, dtype=self.dtype)  # dv xyz, dω xyz
         self.count = torch.zeros(n, device=self.device, dtype=torch.long)
+        # s since each world's last kick this episode (inf before the first): stand_still's grace
+        self.since_push = torch.full((n,), math.inf, device=self.device, dtype=self.dtype)
         self.strength = 1.0  # factor on the kick's ranges (the training curriculum's)
         # a per-world factor on top (the terrain curriculum's push ramp, dbhl.task.env)
         self.world_scale = torch.ones(n, device=self.device, dtype=self.dtype)
@@ -330,12 +332,14 @@ class PushScheduler:
         ids = _as_ids(ids, self.backend.num_worlds, self.device)
         self.time_left[ids] = self._draw(ids.numel())
         self.last_push[ids] = 0.0
+        self.since_push[ids] = math.inf
 
     def step(self, dt: float) -> torch.Tensor:
         """Advance by dt; push the worlds that are due and return their ids."""
         if not self.cfg.enabled:
             return torch.zeros(0, device=self.device, dtype=torch.long)
         self.time_left -= dt
+        self.since_push += dt
         ids = (self.time_left <= 0.0).nonzero().squeeze(1)
         if ids.numel() == 0:
             return ids
@@ -364,6 +368,7 @@ class PushScheduler:
         kick = torch.cat([dv, quat_rotate_inverse(quat, dw)], dim=1)
         qvel[rows, v : v + 6] += kick.to(qvel.device, qvel.dtype)
         self.last_push[ids] = torch.cat([dv, dw], dim=1)
+        self.since_push[ids] = 0.0
         self.count[ids] += 1
 
 

@@ -48,6 +48,7 @@ class RewardContext:
     path_offset: torch.Tensor | None = None  # (N,) m of pelvis off the path's centreline (0 planar)
     capture_edge: torch.Tensor | None = None  # (N,) capture point's signed edge distance (m)
     capture_xy: torch.Tensor | None = None  # (N, 2) capture point, world x y (m)
+    since_push: torch.Tensor | None = None  # (N,) s since the last push (inf before the first)
 
 
 def _moving(ctx: RewardContext) -> torch.Tensor:
@@ -78,9 +79,13 @@ def stand_still(ctx: RewardContext) -> torch.Tensor:
     """The pelvis's horizontal speed (m/s) while the command is to stand (below
     `moving_command`), 0 while moving. Not in Table III: at a zero command the tracking kernel
     exp(−v² / 0.25) costs 7 % at 0.13 m/s, so a policy that steps forward in place keeps 93 % of
-    its standing reward while it walks 3 m in 25 s; this term charges the speed linearly."""
+    its standing reward while it walks 3 m in 25 s; this term charges the speed linearly.
+    For `rewards.stand_still_grace` s after a push it is 0: a kicked robot may step."""
     speed = torch.linalg.norm(ctx.body_vel_yaw[:, :2], dim=1)
-    return speed * ~_moving(ctx)
+    charged = ~_moving(ctx)
+    if ctx.cfg.stand_still_grace > 0 and ctx.since_push is not None:
+        charged = charged & (ctx.since_push >= ctx.cfg.stand_still_grace)
+    return speed * charged
 
 
 # ---- gait ----
