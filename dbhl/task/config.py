@@ -106,8 +106,8 @@ class CurriculumConfig:
     push_scale_start: float = 1.0
     push_full_level: int = 0
     # the same ramp for every other Table II row (gains, masses, payload, CoM, friction, delay,
-    # torque RFI): each world's draws move toward the nominal model by rows_scale_start at level
-    # 0, reaching the full range at rows_full_level; 0: the full rows on every level
+    # torque RFI): each world's draw, about the nominal model, is scaled by rows_scale_start at
+    # level 0, rising to the full range at rows_full_level; 0: the full rows on every level
     rows_scale_start: float = 1.0
     rows_full_level: int = 0
     grid: GridConfig = field(default_factory=GridConfig)
