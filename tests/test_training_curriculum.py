@@ -108,9 +108,9 @@ def test_the_rows_ramp_moves_each_worlds_model_toward_the_nominal_by_its_level()
     env._reset(torch.arange(4), move_levels=False)
     model, batch = env.model, env.sim.batch
 
-    def kp_deviation(w):  # largest |kp / MuJoCo's kp - 1| over the 27 actuators
-        return float(np.abs(batch.get_model(w).actuator_gainprm[:, 0]
-                            / model.actuator_gainprm[:, 0] - 1).max())
+    def kp_deviation(env, w):  # largest |kp / MuJoCo's kp - 1| over the 27 actuators
+        return float(np.abs(env.sim.batch.get_model(w).actuator_gainprm[:, 0]
+                            / env.model.actuator_gainprm[:, 0] - 1).max())
 
     # level 0: every randomized field is MuJoCo's nominal model again (from float32 draws)
     for name in ("body_mass", "body_ipos", "body_inertia", "geom_friction", "actuator_gainprm",
@@ -119,19 +119,15 @@ def test_the_rows_ramp_moves_each_worlds_model_toward_the_nominal_by_its_level()
                                    rtol=1e-6, atol=1e-7, err_msg=name)
     assert float(env.randomizer.rfi_scale[0]) == 0.0
     # kp ~ U(0.8, 1.2): half the range at level 4, the whole of it from level 8 on
-    assert 0.05 < kp_deviation(1) <= 0.1 + 1e-6  # 27 draws: all below 0.05 has p = 2^-27
+    assert 0.05 < kp_deviation(env, 1) <= 0.1 + 1e-6  # 27 draws: all below 0.05 has p = 2^-27
     for w in (2, 3):
-        assert 0.1 < kp_deviation(w) <= 0.2 + 1e-6
-    friction = [float(batch.get_model(w).geom_friction[:, 0].max()) for w in range(4)]
-    assert friction[0] == pytest.approx(float(model.geom_friction[:, 0].max()))
+        assert 0.1 < kp_deviation(env, w) <= 0.2 + 1e-6
     assert (env.randomizer.pushes.world_scale == 1).all()  # the pushes have their own ramp
     for env in (_env(n=4, curriculum=curriculum, training=False), _env(n=4)):
         env.env_levels[:] = 0
         env._reset(torch.arange(4), move_levels=False)
         assert env.randomizer.world_scale is None  # evaluation, or no ramp: the full rows
-        assert max(
-            float(np.abs(env.sim.batch.get_model(w).actuator_gainprm[:, 0]
-                         / env.model.actuator_gainprm[:, 0] - 1).max()) for w in range(4)) > 0.1
+        assert max(kp_deviation(env, w) for w in range(4)) > 0.1
     with pytest.raises(DbhlError, match="rows_scale_start"):
         CurriculumConfig(rows_scale_start=-0.1)
     with pytest.raises(DbhlError, match="rows_full_level"):
